@@ -17,7 +17,8 @@ setup(
     zip_safe=True,
     maintainer='agvpm maintainers',
     maintainer_email='maintainers@agvpm.dev',
-    description='Synchro-drive AGV model: inverse kinematics, inverse dynamics, simulated hardware and the AGV driver node.',
+    description=('Synchro-drive AGV model: inverse kinematics, inverse dynamics,'
+                 ' simulated hardware and the AGV driver node.'),
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={

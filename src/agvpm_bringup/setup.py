@@ -17,12 +17,15 @@ setup(
     zip_safe=True,
     maintainer='agvpm maintainers',
     maintainer_email='maintainers@agvpm.dev',
-    description='Motion-base controller, closed-loop monitor, maneuver publisher, launcher, recorder, player and tools for agvpm.',
+    description=('Motion-base controller, closed-loop monitor, maneuver publisher,'
+                 ' launcher, recorder, player and tools for agvpm.'),
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'smoke = agvpm_bringup.tools.smoke:main',
+            'echo = agvpm_bringup.tools.echo:main',
+            'pub = agvpm_bringup.tools.pub:main',
         ],
     },
 )

@@ -17,7 +17,8 @@ setup(
     zip_safe=True,
     maintainer='agvpm maintainers',
     maintainer_email='maintainers@agvpm.dev',
-    description='Inverse dynamics of the three-legged AGV-actuated platform: leg forces and required friction (pure numpy).',
+    description=('Inverse dynamics of the three-legged AGV-actuated platform: leg'
+                 ' forces and required friction (pure numpy).'),
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={

@@ -17,7 +17,8 @@ setup(
     zip_safe=True,
     maintainer='agvpm maintainers',
     maintainer_email='maintainers@agvpm.dev',
-    description='Inverse and forward kinematics of the three-legged AGV-actuated platform (pure numpy).',
+    description=('Inverse and forward kinematics of the three-legged AGV-actuated'
+                 ' platform (pure numpy).'),
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={

@@ -1,0 +1,67 @@
+"""System tests of the foundation: the generated agvpm_msgs types import from a fresh shell,
+and every agvpm_msgs type crosses Fast DDS between two separate processes."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+
+import pytest
+
+from agvpm_testing import ROOT, Procs
+
+pytestmark = pytest.mark.system
+
+# A distinctive value per type, so that the receiver proves it got this message.
+SAMPLES = {
+    'agvpm_msgs/msg/PlatformCommand': {
+        'header': {'frame_id': 'world'},
+        'pose': {'position': {'x': 0.1, 'y': -0.2, 'z': 0.15}, 'orientation': {'w': 1.0}},
+        'twist': {'angular': {'z': 0.25}}, 'accel': {'linear': {'x': 1.5}},
+        'has_jerk': True, 'jerk': {'y': 3.0}},
+    'agvpm_msgs/msg/AgvSetpoint': {
+        'agv': 2, 'mode': 1, 'position': {'x': 0.19}, 'steer_angle': -1.25,
+        'drive_rate': 12.5},
+    'agvpm_msgs/msg/AgvTorque': {'agv': 3, 'drive_torque': 0.0123, 'steer_torque': -4.5e-7},
+    'agvpm_msgs/msg/LegLoad': {
+        'agv': 1, 'force': {'x': 1.0, 'y': -2.0, 'z': -2.6}, 'normal_force': 2.6,
+        'friction_required': 0.88, 'leg_angle': 0.848},
+    'agvpm_msgs/msg/MotionBaseStatus': {
+        'state': 2, 'reason': 'leg 2 unreachable', 'code': 'unreachable',
+        'commands_received': 7},
+}
+
+
+def _subset(expected: dict, got: dict) -> bool:
+    for key, value in expected.items():
+        if isinstance(value, dict):
+            if not _subset(value, got[key]):
+                return False
+        elif got[key] != value:
+            return False
+    return True
+
+
+def test_types_import_from_a_fresh_shell() -> None:
+    script = (f'source {ROOT}/env.sh && python -c "import agvpm_msgs.msg as m; '
+              'print(m.PlatformCommand.__name__, m.AgvSetpoint.MODE_STOP, '
+              'm.MotionBaseStatus.REJECTED)"')
+    env = {'PATH': '/usr/bin:/bin', 'HOME': os.environ.get('HOME', '/root')}
+    out = subprocess.run(['bash', '-c', script], env=env, capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ['PlatformCommand', '2', '2']
+
+
+@pytest.mark.parametrize('type_name', sorted(SAMPLES))
+def test_type_crosses_dds_between_two_processes(procs: Procs, type_name: str) -> None:
+    topic = '/agvpm_test/' + type_name.rsplit('/', 1)[1].lower()
+    echo = procs.python('agvpm_bringup.tools.echo', topic, '--type', type_name, '--count', '1',
+                        '--json', '--timeout', '20', stderr=subprocess.PIPE)
+    procs.python('agvpm_bringup.tools.pub', topic, type_name, json.dumps(SAMPLES[type_name]),
+                 '--rate', '20', '--count', '200')
+    out, err = echo.communicate(timeout=30)
+    assert echo.returncode == 0, err
+    got = json.loads(out.splitlines()[0])
+    assert _subset(SAMPLES[type_name], got), got
