@@ -13,6 +13,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/AgvTorque.msg"
   "msg/LegLoad.msg"
   "msg/MotionBaseStatus.msg"
+  "msg/TrackingError.msg"
   DEPENDENCIES builtin_interfaces std_msgs geometry_msgs
 )
 
