@@ -9,6 +9,9 @@ cd "$root"
 venv="$root/.venv"
 stamps="$root/.stamps"
 mkdir -p "$stamps"
+# One setup at a time (two shells building the same workspace would trample each other).
+exec 9>"$stamps/.lock"
+flock 9
 log() { printf '[setup] %s\n' "$*"; }
 
 python=${AGVPM_PYTHON:-python3}
