@@ -71,9 +71,13 @@ PY
   touch "$stamps/cmake"
 fi
 
-# 3. colcon build (skipped when no file under src/ changed since the last build).
-src_hash=$(find src -type f -not -path '*/__pycache__/*' -not -name '*.pyc' -print0 | sort -z \
-  | xargs -0 sha256sum | sha256sum | cut -d' ' -f1)
+# 3. colcon build --symlink-install: Python modules and config files are linked, so editing
+#    them needs no rebuild. Rebuild when a build file changes or a file is added or removed.
+src_hash=$( {
+  find src -type f -not -path '*/__pycache__/*' -not -name '*.pyc' | sort
+  find src \( -name package.xml -o -name setup.py -o -name setup.cfg -o -name CMakeLists.txt \
+    -o -name '*.msg' -o -name '*.srv' \) -type f -print0 | sort -z | xargs -0 sha256sum
+} | sha256sum | cut -d' ' -f1)
 if [ "$(cat "$stamps/build" 2>/dev/null)" != "$src_hash" ] || [ ! -f install/setup.bash ]; then
   log "colcon build"
   (
