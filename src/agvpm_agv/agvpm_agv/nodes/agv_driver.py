@@ -1,0 +1,204 @@
+"""AGV driver node: one per robot, in the namespace ``/agv<i>``.
+
+Subscribes ``setpoint`` (``agvpm_msgs/AgvSetpoint``) and ``leg_load`` (``agvpm_msgs/LegLoad``)
+and drives an :class:`agvpm_agv.sim.AgvHardware`: the simulated synchro-drive AGV by default
+(parameter ``hardware: sim``). A real AGV's serial or CAN driver is a subclass of
+``AgvHardware`` registered in :data:`HARDWARE`; nothing else here changes.
+
+Publishes ``odom`` (``nav_msgs/Odometry``, frame ``world``, child ``agv<i>/base_link``),
+``joint_states`` (``sensor_msgs/JointState``: ``agv<i>_steer``, ``agv<i>_drive``) and its own
+status on ``/diagnostics``. Without a setpoint for ``setpoint_timeout`` seconds it stops the
+AGV (decelerating within the actuator limits) and reports it.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Callable
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from agvpm_agv.nodes.common import declare_dataclass, run_node
+from agvpm_agv.params import AgvLimits, AgvParams
+from agvpm_agv.sim import AgvHardware, SimulatedAgv
+from agvpm_msgs.msg import AgvSetpoint, LegLoad
+
+
+def _make_sim(params: AgvParams, limits: AgvLimits, xy: tuple[float, float],
+              steer_angle: float, timeout: float) -> AgvHardware:
+    return SimulatedAgv(params, limits, position=xy, steer_angle=steer_angle,
+                        command_timeout=timeout)
+
+
+#: hardware name -> factory(params, limits, (x, y), steer_angle, watchdog_timeout)
+HARDWARE: dict[str, Callable[..., AgvHardware]] = {'sim': _make_sim}
+
+
+class AgvDriver(Node):
+    """Thin node around an :class:`AgvHardware` (see module docstring)."""
+
+    def __init__(self) -> None:
+        super().__init__('agv_driver')
+        d = ParameterDescriptor
+        self.agv = int(self.declare_parameter(
+            'agv', 1, d(description='AGV index 1..3 (the namespace is /agv<i>)')).value)
+        self.rate = float(self.declare_parameter(
+            'control_rate_hz', 200.0, d(description='hardware update rate [Hz]')).value)
+        odom_rate = float(self.declare_parameter(
+            'odom_rate_hz', 50.0, d(description='odometry and joint-state rate [Hz]')).value)
+        self.timeout = float(self.declare_parameter(
+            'setpoint_timeout', 0.5,
+            d(description='stop the AGV without a setpoint for this long [s]')).value)
+        self.position_gain = float(self.declare_parameter(
+            'position_gain', 2.0,
+            d(description='along-track position feedback added to the drive rate [1/s]')).value)
+        self.hardware_name = str(self.declare_parameter(
+            'hardware', 'sim', d(description=f'hardware interface, one of {sorted(HARDWARE)}')
+        ).value)
+        self.params = AgvParams.from_dict(declare_dataclass(self, 'agv', AgvParams))
+        self.limits = AgvLimits.from_dict(declare_dataclass(self, 'agv_limits', AgvLimits))
+        if not 1 <= self.agv <= 3:
+            raise ValueError(f'parameter agv must be 1..3, got {self.agv}')
+        if self.hardware_name not in HARDWARE:
+            raise ValueError(f'unknown hardware {self.hardware_name!r}; known: {sorted(HARDWARE)}')
+        if not (self.rate > 0 and odom_rate > 0 and self.timeout > 0):
+            raise ValueError('control_rate_hz, odom_rate_hz and setpoint_timeout must be > 0')
+
+        self.hw: AgvHardware | None = None  # created at the first setpoint (homing)
+        self.last_setpoint: AgvSetpoint | None = None
+        self.last_setpoint_time = -math.inf
+        self.setpoints = 0
+        self.timed_out = False
+        self.odom_every = max(1, round(self.rate / odom_rate))
+        self.ticks = 0
+        self.prefix = f'agv{self.agv}'
+
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self.create_subscription(AgvSetpoint, 'setpoint', self.on_setpoint, qos)
+        self.create_subscription(LegLoad, 'leg_load', self.on_leg_load, qos)
+        self.odom_pub = self.create_publisher(Odometry, 'odom', qos)
+        self.joint_pub = self.create_publisher(JointState, 'joint_states', qos)
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_timer(1.0 / self.rate, self.on_control)
+        self.create_timer(1.0, self.on_diagnostics)
+        self.get_logger().info(
+            f'{self.prefix}: hardware {self.hardware_name}, waiting for setpoints')
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def on_setpoint(self, msg: AgvSetpoint) -> None:
+        values = (msg.position.x, msg.position.y, msg.steer_angle, msg.steer_rate,
+                  msg.drive_rate)
+        if msg.agv != self.agv or not all(math.isfinite(v) for v in values):
+            self.get_logger().warn(f'{self.prefix}: ignoring an invalid setpoint', once=True)
+            return
+        if self.hw is None:
+            self.hw = HARDWARE[self.hardware_name](
+                self.params, self.limits, (msg.position.x, msg.position.y), msg.steer_angle,
+                self.timeout)
+            self.get_logger().info(
+                f'{self.prefix}: homed at ({msg.position.x:.4f}, {msg.position.y:.4f}) m')
+        self.last_setpoint = msg
+        self.last_setpoint_time = self._now()
+        self.setpoints += 1
+        if self.timed_out:
+            self.get_logger().info(f'{self.prefix}: setpoints resumed')
+            self.timed_out = False
+        self._command(msg)
+
+    def _command(self, msg: AgvSetpoint) -> None:
+        assert self.hw is not None
+        state = self.hw.read_state()
+        # Along-track feedback: close the position loop the setpoint's b_i defines.
+        err_x = msg.position.x - float(state.x)
+        err_y = msg.position.y - float(state.y)
+        along = err_x * math.cos(msg.steer_angle) + err_y * math.sin(msg.steer_angle)
+        drive_rate = msg.drive_rate + self.position_gain * along / self.params.wheel_radius
+        self.hw.command(msg.steer_angle, msg.steer_rate, drive_rate,
+                        steer_acceleration=msg.steer_acceleration,
+                        drive_acceleration=msg.drive_acceleration)
+
+    def on_leg_load(self, msg: LegLoad) -> None:
+        force = (msg.force.x, msg.force.y, msg.force.z)
+        if self.hw is not None and msg.agv == self.agv and all(map(math.isfinite, force)):
+            set_leg_force = getattr(self.hw, 'set_leg_force', None)
+            if set_leg_force is not None:
+                set_leg_force(np.array(force))
+
+    def on_control(self) -> None:
+        if self.hw is None:
+            return
+        if not self.timed_out and self._now() - self.last_setpoint_time > self.timeout:
+            self.timed_out = True
+            self.hw.stop()
+            self.get_logger().warn(
+                f'{self.prefix}: no setpoint for {self.timeout:.2f} s: stopping the AGV')
+        elif self.last_setpoint is not None and not self.timed_out:
+            self._command(self.last_setpoint)  # keep the position loop closed between setpoints
+        state = self.hw.update(1.0 / self.rate)
+        self.ticks += 1
+        if self.ticks % self.odom_every == 0:
+            self._publish_state(state)
+
+    def _publish_state(self, state: object) -> None:
+        stamp = self.get_clock().now().to_msg()
+        r = self.params.wheel_radius
+        x, y = float(state.x), float(state.y)  # type: ignore[attr-defined]
+        steer = float(state.steer_angle)  # type: ignore[attr-defined]
+        speed = r * float(state.drive_rate)  # type: ignore[attr-defined]
+        odom = Odometry()
+        odom.header.stamp = stamp
+        odom.header.frame_id = 'world'
+        odom.child_frame_id = f'{self.prefix}/base_link'
+        odom.pose.pose.position.x = x
+        odom.pose.pose.position.y = y
+        odom.pose.pose.orientation.w = 1.0  # the AGV body keeps a fixed orientation
+        # twist in the child frame, which is parallel to world
+        odom.twist.twist.linear.x = speed * math.cos(steer)
+        odom.twist.twist.linear.y = speed * math.sin(steer)
+        self.odom_pub.publish(odom)
+        js = JointState()
+        js.header.stamp = stamp
+        js.name = [f'{self.prefix}_steer', f'{self.prefix}_drive']
+        js.position = [steer, float(state.drive_angle)]  # type: ignore[attr-defined]
+        js.velocity = [float(state.steer_rate), float(state.drive_rate)]  # type: ignore[attr-defined]
+        js.effort = [float(state.steer_torque), float(state.drive_torque)]  # type: ignore[attr-defined]
+        self.joint_pub.publish(js)
+
+    def on_diagnostics(self) -> None:
+        status = DiagnosticStatus()
+        status.name = f'agvpm: {self.prefix} driver'
+        status.hardware_id = f'{self.prefix} ({self.hardware_name})'
+        if self.hw is None:
+            status.level, status.message = DiagnosticStatus.WARN, 'waiting for the first setpoint'
+        elif self.timed_out:
+            status.level, status.message = DiagnosticStatus.WARN, 'setpoint timeout: stopped'
+        else:
+            status.level, status.message = DiagnosticStatus.OK, 'tracking setpoints'
+        values = {'setpoints': str(self.setpoints)}
+        if self.hw is not None:
+            st = self.hw.read_state()
+            values.update(x=f'{float(st.x):.5f}', y=f'{float(st.y):.5f}',
+                          steer_angle=f'{float(st.steer_angle):.5f}',
+                          drive_rate=f'{float(st.drive_rate):.4f}', stopped=str(st.stopped))
+        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.status = [status]
+        self.diag_pub.publish(arr)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(AgvDriver, 'agv_driver', args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

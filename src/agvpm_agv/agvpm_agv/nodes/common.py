@@ -1,0 +1,116 @@
+"""Helpers shared by the agvpm nodes: dataclass parameters and the node main loop.
+
+A frozen parameter dataclass stays the single source of truth for its parameters: its
+defaults become the parameters' defaults and the ``Parameters`` section of its numpydoc
+docstring their descriptions. Arrays are declared flat (ROS parameters cannot nest lists);
+the dataclass reshapes and validates them. Parameters are declared with dynamic typing, so
+that ``1`` in a YAML file for a float field is not a type error: the dataclass checks types
+and ranges itself.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import sys
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+
+def field_descriptions(cls: type) -> dict[str, str]:
+    """Field name -> first sentence of its entry in the numpydoc ``Parameters`` section."""
+    doc = cls.__doc__ or ''
+    out: dict[str, str] = {}
+    lines = doc.splitlines()
+    for i, line in enumerate(lines):
+        m = re.match(r'^\s*([a-z_][a-z0-9_, ]*) : (.*)$', line)
+        if not m:
+            continue
+        text = []
+        for nxt in lines[i + 1:]:
+            if not nxt.strip() or re.match(r'^\s*[a-z_][a-z0-9_, ]* : ', nxt):
+                break
+            text.append(nxt.strip())
+        desc = ' '.join(text)
+        for name in m.group(1).split(','):
+            out[name.strip()] = desc
+    return out
+
+
+def to_ros(value: Any) -> Any:
+    """A dataclass field value as a ROS parameter value (flat lists, plain scalars)."""
+    if value is None:
+        return None
+    if isinstance(value, np.ndarray):
+        return [float(v) for v in value.ravel()]
+    if isinstance(value, (tuple, list)):
+        return [float(v) for v in np.asarray(value, dtype=float).ravel()]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def declare_dataclass(node: Node, prefix: str, cls: type, default: Any = None) -> dict[str, Any]:
+    """Declare ``<prefix>.<field>`` for every field of ``cls``; return their current values.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        Node to declare the parameters on.
+    prefix : str
+        Parameter namespace, e.g. ``'agv'``.
+    cls : type
+        Frozen dataclass whose no-argument instance gives the defaults.
+    default : object, optional
+        Instance to take the defaults from instead of ``cls()``.
+
+    Returns
+    -------
+    dict
+        Field name -> parameter value (None for unset optional fields), ready for
+        ``cls.from_dict``.
+    """
+    default = cls() if default is None else default
+    descriptions = field_descriptions(cls)
+    values: dict[str, Any] = {}
+    for field in dataclasses.fields(cls):
+        name = f'{prefix}.{field.name}'
+        descriptor = ParameterDescriptor(
+            description=descriptions.get(field.name, field.name), dynamic_typing=True)
+        param = node.declare_parameter(name, to_ros(getattr(default, field.name)), descriptor)
+        values[field.name] = param.value
+    return values
+
+
+def run_node(factory: Callable[[], Node], name: str, args: list[str] | None = None) -> int:
+    """Run a node the Jazzy way: init, spin until Ctrl-C or shutdown, destroy, try_shutdown.
+
+    A ``ValueError`` from the node's constructor (bad parameters) is printed as one line and
+    gives exit status 2, not a traceback. A shutdown that arrives while the node is still
+    being built (SIGINT/SIGTERM during start-up) ends quietly with status 0.
+    """
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = factory()
+        rclpy.spin(node)
+    except ValueError as exc:
+        print(f'{name}: {exc}', file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RCLError:
+        if rclpy.ok():
+            raise
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
