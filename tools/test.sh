@@ -12,7 +12,7 @@ set -u
 status=0
 lib_pkgs=(agvpm_kinematics agvpm_dynamics agvpm_agv)
 echo "== ruff"
-ruff check src test bench tools || status=1
+ruff check . || status=1
 echo "== mypy (library packages)"
 args=()
 for p in "${lib_pkgs[@]}"; do [ -f "src/$p/$p/__init__.py" ] && args+=(-p "$p"); done
