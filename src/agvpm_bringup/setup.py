@@ -26,6 +26,7 @@ setup(
             'smoke = agvpm_bringup.tools.smoke:main',
             'echo = agvpm_bringup.tools.echo:main',
             'pub = agvpm_bringup.tools.pub:main',
+            'launch = agvpm_bringup.tools.launch:main',
         ],
     },
 )
