@@ -62,20 +62,24 @@ Where the paper is wrong or vague, and what is done here
 
 Solution method (closed form, no matrix factorisation)
 ------------------------------------------------------
-For leg i let j, k be the other two legs. Two lines are reciprocal to all four possible force
-lines of legs j and k: ``E_i``, through the two levers ``s_j`` and ``s_k``, and ``M_i``, the
-intersection of the force planes of legs j and k (planes through ``s`` with normal
-``y_leg``). Taking moments of the platform wrench about ``E_i`` and about ``M_i`` eliminates
-legs j and k and leaves a 2x2 system in ``(a_i, c_i)`` per leg. This is exact (the two lines
-span the reciprocal complement of legs j, k whenever the 6x6 leg-force matrix is regular) and
-cheap: cross products only. The same rows give ``J^-1`` in closed form, so the Frobenius-norm
-condition number of the dimensionless 6x6 leg-force matrix ``J_n`` (columns: unit force lines
-``[z_i; s_i x z_i / L]`` and ``[x_i; s_i x x_i / L]``, with ``L`` the RMS attachment radius of
-the platform) is reported without an SVD.
+For leg i let j, k be the other two legs. Two lines are reciprocal to every possible force of
+legs j and k: ``E_i`` through their levers ``s_j`` and ``s_k``, and ``M_i`` where their force
+planes (through ``s`` with normal ``y_leg``) intersect. Taking moments of the platform wrench
+about ``E_i`` and about ``M_i`` eliminates legs j and k and leaves, with eq 26, three linear
+equations for ``f_i`` alone: ``n . f_i = g_i``, ``v_i . f_i = k_i``, ``y_i . f_i = 0``
+(``n`` the normal of the lever triangle, ``v_i`` the moment arm about ``M_i``), solved by
+cross products. This is exact: ``E_i`` and ``M_i`` span the wrenches reciprocal to legs j, k
+whenever the 6x6 leg-force matrix is regular. The same rows give ``J^-1`` in closed form, so
+the Frobenius-norm condition number of the dimensionless 6x6 leg-force matrix ``J_n``
+(columns: unit force lines ``[z_i; s_i x z_i / L]`` and ``[x_i; s_i x x_i / L]``, ``L`` the
+RMS attachment radius of the platform) is reported without an SVD. It is infinite at a force
+singularity.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -174,62 +178,127 @@ class LegForces:
     valid: BoolArray
 
 
-# Vectors are handled as component tuples (x, y, z) of contiguous arrays shaped (n, 3 legs) or
-# (n, 1): per-component arithmetic is several times faster than strided (..., 3) slices,
-# np.cross or small-matrix einsum. Large batches are processed in chunks that stay in cache.
-_Vec = tuple[FloatArray, FloatArray, FloatArray]
-_CHUNK = 16384
-
-# For leg i the other two legs, in cyclic order.
-_J = np.array([1, 2, 0])
-_K = np.array([2, 0, 1])
+# --------------------------------------------------------------------------- component algebra
+# Written once on components so that the same code runs on numpy arrays of samples (batches,
+# processed in cache-sized chunks) and on Python floats (one sample, where numpy's per-call
+# overhead would dominate). Legs are separate variables; a vector is a tuple of 3 components.
+Vec = tuple[Any, Any, Any]
+_CHUNK = 4096
+_INF = math.inf
 
 
-def _legs(a: FloatArray) -> _Vec:
-    c = np.ascontiguousarray(np.moveaxis(a, -1, 0))
-    return c[0], c[1], c[2]
-
-
-def _cross(a: _Vec, b: _Vec) -> _Vec:
+def _cross(a: Vec, b: Vec) -> Vec:
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
-def _dot(a: _Vec, b: _Vec) -> FloatArray:
+def _dot(a: Vec, b: Vec) -> Any:
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-def _take(a: _Vec, legs: NDArray[np.intp]) -> _Vec:
-    return a[0][:, legs], a[1][:, legs], a[2][:, legs]
+def _sub(a: Vec, b: Vec) -> Vec:
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
 
 
-def _matvec(m: FloatArray, v: _Vec) -> _Vec:
-    """``m v`` for m (n, 3, 3) or (3, 3) and v components (n,)."""
-    return tuple(m[..., i, 0] * v[0] + m[..., i, 1] * v[1] + m[..., i, 2] * v[2]
-                 for i in range(3))  # type: ignore[return-value]
+def _mat_vec(m: tuple[Any, ...], v: Vec) -> Vec:
+    """``M v`` for M given row-major as 9 components."""
+    return (m[0] * v[0] + m[1] * v[1] + m[2] * v[2], m[3] * v[0] + m[4] * v[1] + m[5] * v[2],
+            m[6] * v[0] + m[7] * v[1] + m[8] * v[2])
 
 
-def _tmatvec(m: FloatArray, v: _Vec) -> _Vec:
-    """``m^T v`` for m (n, 3, 3) and v components (n,)."""
-    return tuple(m[..., 0, i] * v[0] + m[..., 1, i] * v[1] + m[..., 2, i] * v[2]
-                 for i in range(3))  # type: ignore[return-value]
+def _mat_t_vec(m: tuple[Any, ...], v: Vec) -> Vec:
+    """``M^T v`` for M given row-major as 9 components."""
+    return (m[0] * v[0] + m[3] * v[1] + m[6] * v[2], m[1] * v[0] + m[4] * v[1] + m[7] * v[2],
+            m[2] * v[0] + m[5] * v[1] + m[8] * v[2])
 
 
-def _wrench(
-    params: PlatformParams, R: FloatArray, omega: FloatArray, omega_dot: FloatArray,
-    q_ddot: FloatArray,
-) -> tuple[_Vec, _Vec]:
-    """Components (n,) of m (q_ddot - g) and I_w omega_dot + omega x I_w omega, world."""
-    m, g = params.mass, params.gravity
-    force = (m * (q_ddot[:, 0] - g[0]), m * (q_ddot[:, 1] - g[1]), m * (q_ddot[:, 2] - g[2]))
-    # Euler's equation in the platform frame, then rotated to world:
-    # R (I w_b_dot + w_b x I w_b) with w_b = R^T w, w_b_dot = R^T w_dot (R^T R_dot w = 0).
-    w_b = _tmatvec(R, (omega[:, 0], omega[:, 1], omega[:, 2]))
-    wd_b = _tmatvec(R, (omega_dot[:, 0], omega_dot[:, 1], omega_dot[:, 2]))
-    inertia = params.inertia
-    i_w, i_wd = _matvec(inertia, w_b), _matvec(inertia, wd_b)
+def _recip_float(x: float) -> float:
+    return 1.0 / x if x != 0.0 else (_INF if x == x else math.nan)
+
+
+def _sqrt_float(x: float) -> float:
+    return math.sqrt(x) if x >= 0.0 else math.nan
+
+
+def _recip_array(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    with np.errstate(divide='ignore', invalid='ignore'):
+        return 1.0 / x
+
+
+def _wrench_core(mass: float, gravity: Vec, inertia: tuple[float, ...], R: tuple[Any, ...],
+                 w: Vec, wd: Vec, qdd: Vec) -> tuple[Vec, Vec]:
+    """``m (q_ddot - g)`` and ``I_w w_dot + w x I_w w`` (world) from components."""
+    force = (mass * (qdd[0] - gravity[0]), mass * (qdd[1] - gravity[1]),
+             mass * (qdd[2] - gravity[2]))
+    # Euler's equation in the platform frame, rotated to world: with w_b = R^T w,
+    # R (I w_b_dot + w_b x I w_b), and w_b_dot = R^T w_dot since R^T R_dot w = w_b x w_b = 0.
+    w_b = _mat_t_vec(R, w)
+    wd_b = _mat_t_vec(R, wd)
+    i_w = _mat_vec(inertia, w_b)
+    i_wd = _mat_vec(inertia, wd_b)
     gyro = _cross(w_b, i_w)
-    moment = _matvec(R, (i_wd[0] + gyro[0], i_wd[1] + gyro[1], i_wd[2] + gyro[2]))
+    moment = _mat_vec(R, (i_wd[0] + gyro[0], i_wd[1] + gyro[1], i_wd[2] + gyro[2]))
     return force, moment
+
+
+def _legs_core(s: list[Vec], y: list[Vec], force: Vec, moment: Vec, l2: float,
+               recip: Callable[[Any], Any], sqrt: Callable[[Any], Any]
+               ) -> tuple[list[Vec], Any]:
+    """Closed-form leg forces on the platform and the condition number (module docstring).
+
+    ``s``: levers (3 legs), ``y``: force-plane normals ``y_leg``; ``force``, ``moment``: the
+    wrench the legs must apply about the mass centre; ``l2``: squared length scale.
+    """
+    # n . f_i is the moment of f_i about the edge line s_j s_k (the same normal for every i).
+    n = _cross(_sub(s[1], s[0]), _sub(s[2], s[0]))
+    h = [_dot(y[i], s[i]) for i in range(3)]
+    forces: list[Vec] = []
+    cols = 0.0
+    inv_rows = 0.0
+    for i in range(3):
+        j, k = (i + 1) % 3, (i + 2) % 3
+        # Edge line E_i through s_j, s_k: Pluecker direction u_e and moment m_e. The moment
+        # of the wrench about a line (u, m) is u . H + m . F.
+        u_e = _sub(s[k], s[j])
+        m_e = _cross(s[j], s[k])
+        g = _dot(u_e, moment) + _dot(m_e, force)
+        # Line M_i where the force planes y_j . (p - s_j) = 0 and y_k . (p - s_k) = 0 meet:
+        # direction y_j x y_k, moment h_k y_j - h_j y_k.
+        yj, yk = y[j], y[k]
+        u_m = _cross(yj, yk)
+        m_m = (h[k] * yj[0] - h[j] * yk[0], h[k] * yj[1] - h[j] * yk[1],
+               h[k] * yj[2] - h[j] * yk[2])
+        kk = _dot(u_m, moment) + _dot(m_m, force)
+        # The moment of a force f through s_i about M_i is v . f.
+        us = _cross(u_m, s[i])
+        v = (us[0] + m_m[0], us[1] + m_m[1], us[2] + m_m[2])
+        # n . f = g, v . f = kk, y . f = 0 (eq 26)  ->  f = (g v x y + kk y x n) / det.
+        vy = _cross(v, y[i])
+        yn = _cross(y[i], n)
+        inv_det = recip(_dot(n, vy))
+        a, b = g * inv_det, kk * inv_det
+        forces.append((a * vy[0] + b * yn[0], a * vy[1] + b * yn[1], a * vy[2] + b * yn[2]))
+        # Frobenius norms of J_n and J_n^-1 (moments divided by L): the rows of J_n^-1 for
+        # leg i are (v x y) E + (y x n) M over det, with E = (m_e, L u_e), M = (m_m, L u_m)
+        # acting on (F, H / L); the columns [b; s x b / L] for an orthonormal basis b of the
+        # force plane sum to 2 + (|s|^2 + (s . y)^2) / L^2.
+        ee = _dot(m_e, m_e) + l2 * _dot(u_e, u_e)
+        mm = _dot(m_m, m_m) + l2 * _dot(u_m, u_m)
+        em = _dot(m_e, m_m) + l2 * _dot(u_e, u_m)
+        inv_rows = inv_rows + (_dot(vy, vy) * ee + 2.0 * _dot(vy, yn) * em
+                               + _dot(yn, yn) * mm) * (inv_det * inv_det)
+        cols = cols + 2.0 + (_dot(s[i], s[i]) + h[i] * h[i]) / l2
+    return forces, sqrt(cols * inv_rows)
+
+
+def _vecs_of(a: NDArray[np.float64]) -> list[Vec]:
+    """(n, 3, 3) -> per leg a tuple of 3 contiguous (n,) component arrays."""
+    c = np.ascontiguousarray(np.transpose(a, (1, 2, 0)))
+    return [(c[i, 0], c[i, 1], c[i, 2]) for i in range(3)]
+
+
+def _vec_of(a: NDArray[np.float64]) -> Vec:
+    c = np.ascontiguousarray(a.T)
+    return c[0], c[1], c[2]
 
 
 def platform_wrench(
@@ -260,98 +329,67 @@ def platform_wrench(
         ``I_w omega_dot + omega x I_w omega`` about the mass centre, world [N m],
         ``I_w = R I R^T``.
     """
-    arrays = [np.asarray(a, dtype=np.float64) for a in (R, omega, omega_dot, q_ddot)]
-    batch = np.broadcast_shapes(arrays[0].shape[:-2], *(a.shape[:-1] for a in arrays[1:]))
-    R_, omega_, omega_dot_, q_ddot_ = (
-        np.broadcast_to(a, batch + a.shape[-2 if i == 0 else -1:]).reshape(
-            (-1,) + a.shape[-2 if i == 0 else -1:])
-        for i, a in enumerate(arrays)
-    )
-    force, moment = _wrench(params, R_, omega_, omega_dot_, q_ddot_)
+    R_ = np.asarray(R, dtype=np.float64)
+    vecs = [np.asarray(a, dtype=np.float64) for a in (omega, omega_dot, q_ddot)]
+    batch = np.broadcast_shapes(R_.shape[:-2], *(a.shape[:-1] for a in vecs))
+    n = int(np.prod(batch, dtype=np.int64))
+    R_ = np.broadcast_to(R_, batch + (3, 3)).reshape(n, 9)
+    w, wd, qdd = (_vec_of(np.broadcast_to(a, batch + (3,)).reshape(n, 3)) for a in vecs)
+    force, moment = _wrench_core(params.mass, tuple(params.gravity.tolist()),
+                                 tuple(params.inertia.ravel().tolist()),
+                                 tuple(np.ascontiguousarray(R_.T)), w, wd, qdd)
     return (np.stack(force, axis=-1).reshape(batch + (3,)),
             np.stack(moment, axis=-1).reshape(batch + (3,)))
 
 
 def characteristic_length(mech: MechanismLike) -> float:
     """Length ``L`` that makes moments comparable to forces: RMS attachment radius [m]."""
-    p = np.asarray(mech.attach_platform, dtype=np.float64)
-    length = float(np.sqrt(np.mean(np.sum(p * p, axis=-1))))
+    points = np.asarray(mech.attach_platform, dtype=np.float64).tolist()
+    length = math.sqrt(sum(c * c for point in points for c in point) / 3.0)
     return length if length > 0.0 else 1.0
 
 
-def _solve_chunk(
-    params: PlatformParams, ball_top: bool, length: float,
-    p_abs: FloatArray, r: FloatArray, x_leg: FloatArray, y_leg: FloatArray,
-    R: FloatArray, omega: FloatArray, omega_dot: FloatArray, q_ddot: FloatArray,
-    out_force: FloatArray, out_force_agv: FloatArray, out_moment: FloatArray,
-    out_axial: FloatArray, out_transverse: FloatArray, out_mu: FloatArray,
-    out_condition: FloatArray,
-) -> None:
-    """Closed-form solution for n samples; writes into the ``out_*`` arrays."""
-    force, moment = _wrench(params, R, omega, omega_dot, q_ddot)
-    f_w = (force[0][:, None], force[1][:, None], force[2][:, None])
-    h_w = (moment[0][:, None], moment[1][:, None], moment[2][:, None])
-    rr = _legs(r)
-    p = _legs(p_abs)
-    s = p if ball_top else (p[0] - rr[0], p[1] - rr[1], p[2] - rr[2])
-    y = _legs(y_leg)
+def _leg_inputs(ball_top: bool, p_abs: list[Vec], r: list[Vec]) -> list[Vec]:
+    return p_abs if ball_top else [_sub(p_abs[i], r[i]) for i in range(3)]
 
-    # Normal of the lever triangle; n . f_i is the moment of f_i about the edge s_j s_k.
-    e1 = (s[0][:, 1:2] - s[0][:, 0:1], s[1][:, 1:2] - s[1][:, 0:1], s[2][:, 1:2] - s[2][:, 0:1])
-    e2 = (s[0][:, 2:3] - s[0][:, 0:1], s[1][:, 2:3] - s[1][:, 0:1], s[2][:, 2:3] - s[2][:, 0:1])
-    n = _cross(e1, e2)
-    # Edge line E_i through s_j, s_k (Pluecker direction u_e, moment m_e); its moment of the
-    # wrench is g_i = u_e . H + m_e . F.
-    s_j, s_k = _take(s, _J), _take(s, _K)
-    u_e = (s_k[0] - s_j[0], s_k[1] - s_j[1], s_k[2] - s_j[2])
-    m_e = _cross(s_j, s_k)
-    g = _dot(u_e, h_w) + _dot(m_e, f_w)
-    # Line M_i where the force planes y_j . (p - s_j) = 0 and y_k . (p - s_k) = 0 meet:
-    # direction u_m = y_j x y_k, moment m_m = h_k y_j - h_j y_k.
-    h = _dot(y, s)
-    h_j, h_k = h[:, _J], h[:, _K]
-    y_j, y_k = _take(y, _J), _take(y, _K)
-    u_m = _cross(y_j, y_k)
-    m_m = (h_k * y_j[0] - h_j * y_k[0], h_k * y_j[1] - h_j * y_k[1],
-           h_k * y_j[2] - h_j * y_k[2])
-    k = _dot(u_m, h_w) + _dot(m_m, f_w)
-    # Moment of a force f through s_i about M_i is v_i . f.
-    u_x_s = _cross(u_m, s)
-    v = (u_x_s[0] + m_m[0], u_x_s[1] + m_m[1], u_x_s[2] + m_m[2])
-    # Rows n, v_i, y_i: n.f = g, v.f = k, y.f = 0 (eq 26) -> f = (g v x y + k y x n) / det.
-    v_x_y = _cross(v, y)
-    y_x_n = _cross(y, n)
-    with np.errstate(divide='ignore', invalid='ignore'):
-        inv_det = 1.0 / _dot(n, v_x_y)
-        alpha, beta = g * inv_det, k * inv_det
-        f = (alpha * v_x_y[0] + beta * y_x_n[0], alpha * v_x_y[1] + beta * y_x_n[1],
-             alpha * v_x_y[2] + beta * y_x_n[2])
 
-        # Frobenius condition of J_n: rows of J_n^-1 for leg i are (v x y) E + (y x n) M over
-        # det, with the functionals E = (m_e, L u_e), M = (m_m, L u_m) acting on (F, H / L).
-        l2 = length * length
-        ee = _dot(m_e, m_e) + l2 * _dot(u_e, u_e)
-        mm = _dot(m_m, m_m) + l2 * _dot(u_m, u_m)
-        em = _dot(m_e, m_m) + l2 * _dot(u_e, u_m)
-        inv_rows = (_dot(v_x_y, v_x_y) * ee + 2.0 * _dot(v_x_y, y_x_n) * em
-                    + _dot(y_x_n, y_x_n) * mm) * (inv_det * inv_det)
-        # Columns [b; s x b / L] for an orthonormal basis b of the force plane:
-        # |s x z|^2 + |s x x|^2 = |s|^2 + (s . y)^2 for unit, orthogonal x, y, z.
-        cols = 2.0 + (_dot(s, s) + h * h) / l2
-        out_condition[:] = np.sqrt(np.sum(cols, axis=1) * np.sum(inv_rows, axis=1))
-
-        out_axial[:] = _dot(f, rr) / np.sqrt(_dot(rr, rr))
-    out_transverse[:] = _dot(f, _legs(x_leg))
-    # The revolute end of the leg carries -r x f to its body.
-    mom = _cross(rr, f)
-    for c in range(3):
-        out_force[:, :, c] = f[c]
-        np.negative(f[c], out=out_force_agv[:, :, c])
-        np.negative(mom[c], out=out_moment[:, :, c])
-    # Required friction |f_xy| / normal, normal = f_z of the force on the platform.
-    with np.errstate(divide='ignore', invalid='ignore'):
-        out_mu[:] = np.sqrt(f[0] * f[0] + f[1] * f[1]) / f[2]
-    out_mu[f[2] <= 0.0] = np.inf
+def _single(ball_top: bool, params: PlatformParams, l2: float, limits: DynamicsLimits,
+            arrays: list[Any]) -> LegForces:
+    """One sample on Python floats (same arithmetic as the batched path)."""
+    p_abs, r, x, y = ([tuple(leg) for leg in a] for a in arrays[:4])
+    R = tuple(arrays[4][0] + arrays[4][1] + arrays[4][2])
+    w, wd, qdd = (tuple(a) for a in arrays[5:])
+    force, moment = _wrench_core(params.mass, tuple(params.gravity.tolist()),
+                                 tuple(params.inertia.ravel().tolist()), R, w, wd, qdd)
+    f, cond = _legs_core(_leg_inputs(ball_top, p_abs, r), y, force, moment, l2,
+                         _recip_float, _sqrt_float)
+    condition = cond if cond == cond else _INF
+    mom = [_cross(f[i], r[i]) for i in range(3)]  # -r x f
+    axial = [_dot(f[i], r[i]) / math.sqrt(_dot(r[i], r[i])) for i in range(3)]
+    transverse = [_dot(f[i], x[i]) for i in range(3)]
+    normal = [f[i][2] for i in range(3)]
+    lift_off = [not normal[i] > 0.0 and normal[i] == normal[i] for i in range(3)]
+    mu = [_INF if lift_off[i] else _sqrt_float(f[i][0] * f[i][0] + f[i][1] * f[i][1])
+          / normal[i] for i in range(3)]
+    finite = all(math.isfinite(v) for v in axial + transverse)
+    zeros = np.zeros((3, 3))
+    moment_arr: FloatArray = np.array(mom)
+    force_arr: FloatArray = np.array(f)
+    return LegForces(
+        force_on_agv=-force_arr,
+        moment_on_agv=moment_arr if ball_top else zeros,
+        force_on_platform=force_arr,
+        moment_on_platform=zeros if ball_top else moment_arr,
+        axial_force=np.array(axial),
+        transverse_force=np.array(transverse),
+        normal_force=np.array(normal),
+        mu=np.array(mu),
+        condition=np.array(condition),
+        ill_conditioned=np.array(not condition <= limits.max_condition),
+        lift_off=np.array(lift_off),
+        friction_exceeded=np.array([m > limits.max_mu for m in mu]),
+        valid=np.array(finite and math.isfinite(condition)),
+    )
 
 
 def platform_inverse_dynamics(
@@ -391,60 +429,83 @@ def platform_inverse_dynamics(
     Returns
     -------
     LegForces
-        Batch shape S is the broadcast of the inputs' leading shapes.
+        Batch shape S is the broadcast of the inputs' leading shapes. A single sample
+        (S = ()) is computed on Python floats, a batch on numpy arrays in chunks; both run
+        the same arithmetic.
     """
     limits = DynamicsLimits() if limits is None else limits
     if mech.layout not in LAYOUTS:
         raise ValueError(f'unknown layout {mech.layout!r}; expected one of {LAYOUTS}')
     ball_top = mech.layout == 'ball_top'
+    length = characteristic_length(mech)
+    l2 = length * length
     legs = [np.asarray(a, dtype=np.float64) for a in (ik.p_abs, ik.r, ik.x_leg, ik.y_leg)]
     R_ = np.asarray(R, dtype=np.float64)
     vecs = [np.asarray(a, dtype=np.float64) for a in (omega, omega_dot, q_ddot)]
-    batch = np.broadcast_shapes(*(a.shape[:-2] for a in legs), R_.shape[:-2],
-                                *(a.shape[:-1] for a in vecs))
-    n_samples = int(np.prod(batch, dtype=np.int64))
-    p_abs, r, x_leg, y_leg = (np.broadcast_to(a, batch + (3, 3)).reshape(n_samples, 3, 3)
+    shapes = [a.shape[:-2] for a in legs] + [R_.shape[:-2]] + [a.shape[:-1] for a in vecs]
+    batch = shapes[0] if all(s == shapes[0] for s in shapes) else np.broadcast_shapes(*shapes)
+
+    if batch == ():
+        return _single(ball_top, params, l2, limits, [a.tolist() for a in legs + [R_] + vecs])
+
+    n = int(np.prod(batch, dtype=np.int64))
+    p_abs, r, x_leg, y_leg = (np.broadcast_to(a, batch + (3, 3)).reshape(n, 3, 3)
                               for a in legs)
-    R_ = np.broadcast_to(R_, batch + (3, 3)).reshape(n_samples, 3, 3)
-    omega_, omega_dot_, q_ddot_ = (np.broadcast_to(a, batch + (3,)).reshape(n_samples, 3)
+    R_ = np.broadcast_to(R_, batch + (3, 3)).reshape(n, 9)
+    omega_, omega_dot_, q_ddot_ = (np.broadcast_to(a, batch + (3,)).reshape(n, 3)
                                    for a in vecs)
-    length = characteristic_length(mech)
+    gravity = tuple(params.gravity.tolist())
+    inertia = tuple(params.inertia.ravel().tolist())
+    force: FloatArray = np.empty((n, 3, 3))
+    moment: FloatArray = np.empty((n, 3, 3))
+    axial: FloatArray = np.empty((n, 3))
+    transverse: FloatArray = np.empty((n, 3))
+    condition: FloatArray = np.empty(n)
+    for start in range(0, n, _CHUNK):
+        c = slice(start, min(start + _CHUNK, n))
+        p_c, r_c, x_c, y_c = (_vecs_of(a[c]) for a in (p_abs, r, x_leg, y_leg))
+        wrench = _wrench_core(params.mass, gravity, inertia,
+                              tuple(np.ascontiguousarray(R_[c].T)),
+                              _vec_of(omega_[c]), _vec_of(omega_dot_[c]),
+                              _vec_of(q_ddot_[c]))
+        f, cond_c = _legs_core(_leg_inputs(ball_top, p_c, r_c), y_c, *wrench, l2,
+                               _recip_array, np.sqrt)
+        condition[c] = cond_c
+        for i in range(3):
+            mom = _cross(f[i], r_c[i])  # -r x f
+            with np.errstate(divide='ignore', invalid='ignore'):
+                axial[c, i] = _dot(f[i], r_c[i]) / np.sqrt(_dot(r_c[i], r_c[i]))
+            transverse[c, i] = _dot(f[i], x_c[i])
+            for k in range(3):
+                force[c, i, k] = f[i][k]
+                moment[c, i, k] = mom[k]
+    condition[~np.isfinite(condition)] = _INF
+    force = force.reshape(batch + (3, 3))
+    moment = moment.reshape(batch + (3, 3))
+    axial = axial.reshape(batch + (3,))
+    transverse = transverse.reshape(batch + (3,))
+    condition = condition.reshape(batch)
 
-    force = np.empty((n_samples, 3, 3))
-    force_agv = np.empty((n_samples, 3, 3))
-    moment = np.empty((n_samples, 3, 3))
-    axial = np.empty((n_samples, 3))
-    transverse = np.empty((n_samples, 3))
-    mu = np.empty((n_samples, 3))
-    condition = np.empty(n_samples)
-    for start in range(0, n_samples, _CHUNK):
-        c = slice(start, min(start + _CHUNK, n_samples))
-        _solve_chunk(params, ball_top, length, p_abs[c], r[c], x_leg[c], y_leg[c], R_[c],
-                     omega_[c], omega_dot_[c], q_ddot_[c], force[c], force_agv[c], moment[c],
-                     axial[c], transverse[c], mu[c], condition[c])
-
-    condition[~np.isfinite(condition)] = np.inf
-    zeros = np.zeros((n_samples, 3, 3))
+    zeros = np.zeros(force.shape)
     moment_on_agv, moment_on_platform = (moment, zeros) if ball_top else (zeros, moment)
-    normal = np.ascontiguousarray(force[..., 2])
+    normal = force[..., 2].copy()
     lift_off = normal <= 0.0
-    valid = np.isfinite(condition) & np.all(np.isfinite(axial) & np.isfinite(transverse), axis=-1)
-
-    def shaped(a: NDArray[Any]) -> NDArray[Any]:
-        return a.reshape(batch + a.shape[1:])
-
+    with np.errstate(divide='ignore', invalid='ignore'):
+        mu = np.sqrt(force[..., 0] * force[..., 0] + force[..., 1] * force[..., 1]) / normal
+    mu[lift_off] = _INF
+    finite = np.isfinite(axial) & np.isfinite(transverse)
     return LegForces(
-        force_on_agv=shaped(force_agv),
-        moment_on_agv=shaped(moment_on_agv),
-        force_on_platform=shaped(force),
-        moment_on_platform=shaped(moment_on_platform),
-        axial_force=shaped(axial),
-        transverse_force=shaped(transverse),
-        normal_force=shaped(normal),
-        mu=shaped(mu),
-        condition=shaped(condition),
-        ill_conditioned=shaped(~(condition <= limits.max_condition)),
-        lift_off=shaped(lift_off),
-        friction_exceeded=shaped(mu > limits.max_mu),
-        valid=shaped(valid),
+        force_on_agv=-force,
+        moment_on_agv=moment_on_agv,
+        force_on_platform=force,
+        moment_on_platform=moment_on_platform,
+        axial_force=axial,
+        transverse_force=transverse,
+        normal_force=normal,
+        mu=mu,
+        condition=condition,
+        ill_conditioned=~(condition <= limits.max_condition),
+        lift_off=lift_off,
+        friction_exceeded=mu > limits.max_mu,
+        valid=np.isfinite(condition) & np.all(finite, axis=-1),
     )
