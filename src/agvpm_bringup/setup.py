@@ -27,6 +27,7 @@ setup(
             'echo = agvpm_bringup.tools.echo:main',
             'pub = agvpm_bringup.tools.pub:main',
             'launch = agvpm_bringup.tools.launch:main',
+            'monitor = agvpm_bringup.tools.monitor:main',
         ],
     },
 )
