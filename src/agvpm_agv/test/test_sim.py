@@ -186,3 +186,12 @@ def test_rejects_bad_arguments():
         SimulatedAgv(AgvParams(), position=(0.0, 0.0, 0.0))
     with pytest.raises(ValueError, match='broadcast'):
         SimulatedAgv(AgvParams(), position=np.zeros((3, 2))).command(np.zeros(2))
+
+
+def test_steering_turns_the_shortest_way():
+    sim = SimulatedAgv(AgvParams(), steer_angle=0.0)
+    sim.command(2 * np.pi - 0.1)  # same heading as -0.1: turn by -0.1, not +6.18
+    states = run(sim, 400)
+    steer = series(states, 'steer_angle')
+    assert steer[-1] == pytest.approx(-0.1, abs=1e-6)
+    assert steer.min() >= -0.1 - 1e-12 and steer.max() <= 1e-12
