@@ -28,6 +28,7 @@ setup(
             'pub = agvpm_bringup.tools.pub:main',
             'launch = agvpm_bringup.tools.launch:main',
             'monitor = agvpm_bringup.tools.monitor:main',
+            'maneuver = agvpm_bringup.nodes.maneuver:main',
         ],
     },
 )

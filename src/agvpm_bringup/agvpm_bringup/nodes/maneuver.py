@@ -1,0 +1,307 @@
+"""Maneuver publisher node ``/maneuver``: plays a maneuver of the library on
+``/platform/command`` (``agvpm_msgs/PlatformCommand``) on a wall-clock schedule, then exits.
+
+Usage: ``agvpm maneuver --ros-args [--params-file P] -p maneuver:=paper1 -p rate_hz:=100.0
+[-p repeat:=N] [-p start_delay:=1.0]``, or a general 6-dof segment from the start pose:
+``-p maneuver:=segment -p segment.translation:=[0.1,0.0,0.02]
+-p segment.rotation:=[0.0,0.0,0.2] -p segment.duration:=2.0``.
+
+The trajectory is sampled by the library (``agvpm_kinematics``: ``paper_maneuver_1``,
+``paper_maneuver_2``, ``segment``) at ``rate_hz``. Sample k is stamped
+``header.stamp = t0 + t_k`` (t0: ROS time of the start) and published when the wall clock
+reaches that time: deadlines are absolute (t0 + t_k on the monotonic clock), so the
+schedule does not drift however long the maneuver. A late command is still published (no
+sample is dropped). ``repeat: N`` plays the maneuver N times, alternately forward and
+time-reversed, so that the commanded pose stays continuous.
+
+Parameters are declared with descriptions (``agvpm maneuver --ros-args -p ...``). The
+mechanism (which fixes the start height of the paper's maneuvers) comes from the parameter
+file given with ``--params-file`` (else the installed one).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import math
+import statistics
+import sys
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from agvpm_msgs.msg import PlatformCommand
+
+TOPIC = '/platform/command'
+MANEUVERS = ('paper1', 'paper2', 'segment')
+
+
+def trajectory_to_commands(traj: Any, start_ns: int, frame_id: str = 'world'
+                           ) -> list[PlatformCommand]:
+    """One ``PlatformCommand`` per trajectory sample (field copies, no physics).
+
+    Parameters
+    ----------
+    traj : agvpm_kinematics.Trajectory
+        ``t`` (N,) [s]; ``q``, ``q_dot``, ``q_ddot``, ``q_dddot`` (N, 3) platform mass centre,
+        world [m, m/s, m/s^2, m/s^3]; ``R`` (N, 3, 3) platform_to_world; ``omega``,
+        ``omega_dot``, ``omega_ddot`` (N, 3) platform angular velocity and its derivatives,
+        world [rad/s, rad/s^2, rad/s^3].
+    start_ns : int
+        ROS time of trajectory time 0 [ns]; sample k is stamped ``start_ns + t_k``.
+    frame_id : str
+        ``header.frame_id`` of every command.
+
+    Returns
+    -------
+    list of PlatformCommand
+        N commands with pose (orientation as a unit quaternion (x, y, z, w)), twist, accel
+        and jerk filled in and ``has_jerk`` true.
+    """
+    from agvpm_kinematics import matrix_to_quat
+
+    t = np.asarray(traj.t, dtype=np.float64)
+    stamps = int(start_ns) + np.round(t * 1e9).astype(np.int64)
+    quat = matrix_to_quat(np.asarray(traj.R, dtype=np.float64)).tolist()
+    q, qd, qdd, qddd = (np.asarray(a, dtype=np.float64).tolist()
+                        for a in (traj.q, traj.q_dot, traj.q_ddot, traj.q_dddot))
+    w, wd, wdd = (np.asarray(a, dtype=np.float64).tolist()
+                  for a in (traj.omega, traj.omega_dot, traj.omega_ddot))
+    out = []
+    for k, ns in enumerate(stamps.tolist()):
+        msg = PlatformCommand()
+        msg.header.stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        msg.header.frame_id = frame_id
+        p, o = msg.pose.position, msg.pose.orientation
+        p.x, p.y, p.z = q[k]
+        o.x, o.y, o.z, o.w = quat[k]
+        v, a = msg.twist, msg.accel
+        v.linear.x, v.linear.y, v.linear.z = qd[k]
+        v.angular.x, v.angular.y, v.angular.z = w[k]
+        a.linear.x, a.linear.y, a.linear.z = qdd[k]
+        a.angular.x, a.angular.y, a.angular.z = wd[k]
+        msg.has_jerk = True
+        msg.jerk.x, msg.jerk.y, msg.jerk.z = qddd[k]
+        msg.angular_jerk.x, msg.angular_jerk.y, msg.angular_jerk.z = wdd[k]
+        out.append(msg)
+    return out
+
+
+def back_and_forth(traj: Any, repeat: int) -> Any:
+    """``traj`` played ``repeat`` times, every second time reversed in time, end to end.
+
+    The reversed play of x(t), t in [0, T], is x(T - t): positions, orientations and
+    accelerations are mirrored in time, velocities and jerks also change sign. Consecutive
+    plays share their junction sample, which appears once.
+
+    Parameters
+    ----------
+    traj : agvpm_kinematics.Trajectory
+        Trajectory with fields as in :func:`trajectory_to_commands`, starting at ``t[0]``.
+    repeat : int
+        Number of plays, >= 1.
+
+    Returns
+    -------
+    agvpm_kinematics.Trajectory
+        Same type, ``repeat * (N - 1) + 1`` samples.
+    """
+    if repeat < 1:
+        raise ValueError(f'repeat must be >= 1, got {repeat}')
+    if repeat == 1:
+        return traj
+    t = np.asarray(traj.t, dtype=np.float64)
+    span = t[-1] - t[0]
+    even = {'q': 1, 'q_dot': -1, 'q_ddot': 1, 'q_dddot': -1, 'R': 1, 'omega': -1,
+            'omega_dot': 1, 'omega_ddot': -1}
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in (*even, 't')}
+    for n in range(repeat):
+        tail = slice(None) if n == 0 else slice(1, None)
+        if n % 2 == 0:
+            tn = t - t[0]
+        else:
+            tn = span - (t[::-1] - t[0])
+        parts['t'].append((t[0] + n * span + tn)[tail])
+        for name, sign in even.items():
+            arr = np.asarray(getattr(traj, name), dtype=np.float64)
+            parts[name].append((arr if n % 2 == 0 else sign * arr[::-1])[tail])
+    return dataclasses.replace(traj, **{k: np.concatenate(v) for k, v in parts.items()})
+
+
+def params_file_from_args(args: Sequence[str]) -> str | None:
+    """The last ``--params-file FILE`` among the ROS arguments of a command line."""
+    found, ros, k = None, False, 0
+    while k < len(args):
+        a = args[k]
+        if a == '--ros-args':
+            ros = True
+        elif a == '--':
+            ros = False
+        elif ros and a == '--params-file' and k + 1 < len(args):
+            found = args[k + 1]
+            k += 1
+        k += 1
+    return found
+
+
+def load_mechanism(params_file: str | None) -> tuple[Any, str]:
+    """The mechanism of the parameter file, and where it came from.
+
+    Uses ``agvpm_bringup.config.load_chain_config`` on ``params_file`` (default: the
+    installed ``share/agvpm_bringup/config/agvpm.yaml``); the paper's mechanism
+    (``Mechanism.default()``) when there is no file or no loader.
+    """
+    from agvpm_kinematics import Mechanism
+
+    if params_file is None:
+        try:
+            from agvpm_bringup.tools.launch import default_params_file
+
+            path = default_params_file()
+            params_file = str(path) if path.is_file() else None
+        except Exception:  # noqa: BLE001 -- no ament index: stay with the default
+            params_file = None
+    try:
+        config_module = importlib.import_module('agvpm_bringup.config')
+    except ImportError:
+        return Mechanism.default(), 'Mechanism.default() (no agvpm_bringup.config yet)'
+    if params_file is None:
+        return Mechanism.default(), 'Mechanism.default() (no parameter file)'
+    config = config_module.load_chain_config(params_file)
+    mech = config if isinstance(config, Mechanism) else config.mechanism
+    return mech, params_file
+
+
+def build_trajectory(mech: Any, maneuver: str, rate_hz: float, duration: float,
+                     translation: Sequence[float], rotation: Sequence[float],
+                     segment_duration: float) -> Any:
+    """Sample the named maneuver of the library (one library call)."""
+    import agvpm_kinematics as kin
+
+    if maneuver in ('paper1', 'paper2'):
+        fn = kin.paper_maneuver_1 if maneuver == 'paper1' else kin.paper_maneuver_2
+        return fn(mech, rate_hz=rate_hz, **({'duration': duration} if duration > 0 else {}))
+    if maneuver == 'segment':
+        return kin.segment(mech, translation=np.asarray(translation, dtype=np.float64),
+                           rotation=np.asarray(rotation, dtype=np.float64),
+                           duration=segment_duration, rate_hz=rate_hz)
+    raise ValueError(f'unknown maneuver {maneuver!r}; one of {", ".join(MANEUVERS)}')
+
+
+class ManeuverPublisher(Node):
+    """Publishes one sampled maneuver (see the module docstring)."""
+
+    def __init__(self, args: Sequence[str]) -> None:
+        super().__init__('maneuver')
+
+        def declare(name: str, default: Any, description: str) -> Any:
+            return self.declare_parameter(name, default, ParameterDescriptor(
+                description=description, dynamic_typing=True)).value
+
+        self.maneuver = str(declare('maneuver', 'paper1',
+                                    'maneuver to play: ' + ', '.join(MANEUVERS)))
+        self.rate_hz = float(declare('rate_hz', 100.0, 'sampling and publishing rate [Hz]'))
+        self.repeat = int(declare('repeat', 1, 'number of plays, alternately forward and '
+                                  'time-reversed [1]'))
+        self.start_delay = float(declare('start_delay', 1.0, 'delay between the first '
+                                         'subscriber and trajectory time 0 [s]'))
+        self.wait_subscribers = float(declare(
+            'wait_for_subscribers', 10.0,
+            f'wait up to this long for a subscriber of {TOPIC} (0: do not wait) [s]'))
+        duration = float(declare('duration', 0.0, 'length of paper1/paper2; 0: the '
+                                 "library's default [s]"))
+        translation = [float(v) for v in declare(
+            'segment.translation', [0.0, 0.0, 0.0],
+            'segment: displacement of the platform mass centre, world [m]')]
+        rotation = [float(v) for v in declare(
+            'segment.rotation', [0.0, 0.0, 0.0],
+            'segment: rotation vector of the platform (axis times angle), world [rad]')]
+        segment_duration = float(declare('segment.duration', 2.0, 'segment: duration [s]'))
+        self.frame_id = str(declare('frame_id', 'world', 'header.frame_id of the commands'))
+        if not (self.rate_hz > 0.0 and math.isfinite(self.rate_hz)):
+            raise ValueError(f'rate_hz must be positive, got {self.rate_hz}')
+        if self.repeat < 1:
+            raise ValueError(f'repeat must be >= 1, got {self.repeat}')
+        if len(translation) != 3 or len(rotation) != 3:
+            raise ValueError('segment.translation and segment.rotation need 3 numbers')
+        mech, source = load_mechanism(params_file_from_args(args))
+        traj = build_trajectory(mech, self.maneuver, self.rate_hz, duration, translation,
+                                rotation, segment_duration)
+        self.traj = back_and_forth(traj, self.repeat)
+        t = np.asarray(self.traj.t, dtype=np.float64)
+        self.offsets_ns = np.round((t - t[0]) * 1e9).astype(np.int64)
+        self.get_logger().info(
+            f'{self.maneuver} x{self.repeat}: {len(t)} commands over {t[-1] - t[0]:.3f} s at '
+            f'{self.rate_hz:g} Hz; mechanism {mech.layout} from {source}')
+        self.pub = self.create_publisher(PlatformCommand, TOPIC, QoSProfile(
+            depth=100, reliability=ReliabilityPolicy.RELIABLE))
+
+    def run(self, executor: SingleThreadedExecutor) -> int:
+        """Wait for a subscriber, then publish every command at its time; the exit status."""
+        log = self.get_logger()
+        deadline = time.monotonic() + self.wait_subscribers
+        while (self.wait_subscribers > 0.0 and self.pub.get_subscription_count() == 0
+               and time.monotonic() < deadline):
+            executor.spin_once(timeout_sec=0.05)
+        if self.wait_subscribers > 0.0 and self.pub.get_subscription_count() == 0:
+            log.warning(f'no subscriber on {TOPIC} after {self.wait_subscribers:g} s: '
+                        'publishing anyway')
+        # t0: ROS time and monotonic time of trajectory time t[0], taken together.
+        t0_ns = self.get_clock().now().nanoseconds + round(self.start_delay * 1e9)
+        t0_mono = time.monotonic_ns() + round(self.start_delay * 1e9)
+        t_first = float(np.asarray(self.traj.t)[0])
+        msgs = trajectory_to_commands(self.traj, t0_ns - round(t_first * 1e9), self.frame_id)
+        lateness = []
+        for msg, offset in zip(msgs, self.offsets_ns.tolist(), strict=True):
+            due = t0_mono + offset
+            while (remaining := due - time.monotonic_ns()) > 0:
+                time.sleep(min(remaining * 1e-9, 0.1))
+            self.pub.publish(msg)
+            lateness.append((time.monotonic_ns() - due) * 1e-9)
+            if not rclpy.ok():
+                return 0
+        if not self.pub.wait_for_all_acked(Duration(seconds=2.0)):
+            log.warning('not every subscriber acknowledged every command within 2 s')
+        span = (time.monotonic_ns() - t0_mono) * 1e-9
+        late = sorted(lateness)
+        log.info(f'published {len(msgs)} commands in {span:.3f} s; lateness median '
+                 f'{statistics.median(late) * 1e3:.3f} ms, p99 '
+                 f'{late[min(len(late) - 1, int(0.99 * len(late)))] * 1e3:.3f} ms, max '
+                 f'{late[-1] * 1e3:.3f} ms')
+        return 0
+
+
+def main(args: list[str] | None = None) -> int:
+    args = list(sys.argv if args is None else args)
+    rclpy.init(args=args)
+    node = None
+    executor = SingleThreadedExecutor()
+    status = 0
+    try:
+        node = ManeuverPublisher(args)
+        executor.add_node(node)
+        status = node.run(executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, TypeError) as exc:
+        rclpy.logging.get_logger('maneuver').fatal(str(exc))
+        status = 2
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+if __name__ == '__main__':
+    sys.exit(main())
