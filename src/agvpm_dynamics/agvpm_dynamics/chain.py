@@ -1,0 +1,443 @@
+"""The full inverse chain: platform motion -> AGV motion, leg forces, friction, motor torques.
+
+One chain serves the controller node (one sample at a time, :class:`ChainStepper`) and the
+offline analysis (a whole trajectory at once, :func:`solve_trajectory`); both give the same
+numbers for the same samples. Per sample:
+
+1. platform inverse kinematics at position, velocity, acceleration (and jerk when given)
+   level (``agvpm_kinematics.platform_ik``, paper 2.1-2.2): AGV points ``b_i`` and rates;
+2. platform inverse dynamics (:func:`agvpm_dynamics.platform.platform_inverse_dynamics`,
+   paper 3.1 corrected): leg forces, required friction;
+3. AGV inverse kinematics along the trajectory (``agvpm_agv.agv_ik`` or the streaming
+   ``SteerTracker``, paper 2.3): steer angle, drive rate and their derivatives;
+4. AGV inverse dynamics (``agvpm_agv.agv_inverse_dynamics``, paper 3.2): drive and steer
+   torques, loaded by the force of each leg on its AGV;
+5. workspace and limit flags (:class:`ChainFlags`).
+
+All parameters come from one :class:`ChainConfig`, loaded once from one ROS parameters file.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, ClassVar, Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from agvpm_agv import (
+    AgvLimits,
+    AgvMotion,
+    AgvParams,
+    AgvTorques,
+    SteerTracker,
+    agv_ik,
+    agv_inverse_dynamics,
+)
+from agvpm_dynamics._config import check_keys, load_yaml, parameters, section
+from agvpm_dynamics.params import DynamicsLimits, PlatformParams
+from agvpm_dynamics.platform import LegForces, platform_inverse_dynamics
+from agvpm_kinematics import Mechanism, PlatformIK, platform_ik
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+#: Sections of a chain parameters file, and the class each one configures.
+SECTIONS = ('mechanism', 'platform', 'agv', 'agv_limits', 'limits')
+
+
+def _default_mechanism() -> Mechanism:
+    return Mechanism.default()
+
+
+@dataclass(frozen=True, eq=False)
+class ChainConfig:
+    """Everything the chain needs, loaded once and passed down.
+
+    Parameters
+    ----------
+    mechanism : agvpm_kinematics.Mechanism
+        Geometry and joint layout (default: the paper's, ``ball_bottom``).
+    platform : PlatformParams
+        Platform mass, inertia and gravity.
+    agv : agvpm_agv.AgvParams
+        AGV wheel and body parameters.
+    agv_limits : agvpm_agv.AgvLimits
+        AGV actuator limits (speed, acceleration, steer rate and acceleration, torques).
+    limits : DynamicsLimits
+        Friction and conditioning limits of the leg-force analysis.
+    """
+
+    mechanism: Mechanism = field(default_factory=_default_mechanism)
+    platform: PlatformParams = field(default_factory=PlatformParams)
+    agv: AgvParams = field(default_factory=AgvParams)
+    agv_limits: AgvLimits = field(default_factory=AgvLimits)
+    limits: DynamicsLimits = field(default_factory=DynamicsLimits)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], *, strict: bool = False) -> ChainConfig:
+        """Build from a plain or ROS 2 parameter mapping with one section per part.
+
+        Parameters
+        ----------
+        data : Mapping
+            ``{'mechanism': {...}, 'platform': {...}, 'agv': {...}, 'agv_limits': {...},
+            'limits': {...}}``, optionally wrapped as a ROS 2 parameter file
+            ``{'/**': {'ros__parameters': {...}}}``; dotted names (``'agv.wheel_radius'``)
+            are accepted. The keys of each section are those of ``Mechanism.from_dict``,
+            :meth:`PlatformParams.from_dict`, ``AgvParams.from_dict``,
+            ``AgvLimits.from_dict`` and :meth:`DynamicsLimits.from_dict`; a missing section
+            or key takes its default. Unknown keys inside a section raise ``ValueError``.
+        strict : bool
+            Also reject top-level sections (nested mappings) other than :data:`SECTIONS`,
+            catching a misspelt section name. Off by default so that a node's own parameters
+            may share the file.
+        """
+        params = parameters(data)
+        if strict:
+            nested = {k: None for k, v in params.items() if isinstance(v, Mapping)}
+            check_keys(nested, set(SECTIONS), 'chain section')
+        return cls(
+            mechanism=Mechanism.from_dict(section(params, 'mechanism')),
+            platform=PlatformParams.from_dict(params),
+            agv=AgvParams.from_dict(section(params, AgvParams.yaml_key)),
+            agv_limits=AgvLimits.from_dict(section(params, AgvLimits.yaml_key)),
+            limits=DynamicsLimits.from_dict(params),
+        )
+
+    @classmethod
+    def from_yaml(cls, path: str | Path, *, strict: bool = False) -> ChainConfig:
+        """Load from one YAML file (plain or ROS 2 parameters), see :meth:`from_dict`."""
+        return cls.from_dict(load_yaml(path), strict=strict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain nested mapping that :meth:`from_dict` reads back to an equal config."""
+        return {
+            'mechanism': self.mechanism.to_dict(),
+            'platform': self.platform.to_dict(),
+            'agv': _dataclass_dict(self.agv),
+            'agv_limits': _dataclass_dict(self.agv_limits),
+            'limits': self.limits.to_dict(),
+        }
+
+
+def _dataclass_dict(obj: Any) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for f in fields(obj):
+        value = getattr(obj, f.name)
+        if isinstance(value, np.ndarray):
+            value = [float(v) for v in value.ravel()]
+        out[f.name] = value
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class ChainFlags:
+    """Where a sample leaves the workspace or exceeds a limit, batch shape S.
+
+    Per-leg flags have shape S + (3,), per-sample flags shape S. ``True`` means violated.
+
+    Attributes
+    ----------
+    unreachable : (S..., 3)
+        The platform IK cannot place the leg (``PlatformIK.reachable`` False); its values
+        are NaN.
+    ill_conditioned : (S...)
+        Leg-force matrix near singular (``condition > limits.max_condition``).
+    lift_off : (S..., 3)
+        Normal force of the leg on its AGV <= 0.
+    friction_exceeded : (S..., 3)
+        Required friction ``mu > limits.max_mu`` (includes lift-off).
+    speed_exceeded : (S..., 3)
+        AGV speed ``|b_dot| > agv_limits.max_speed``.
+    acceleration_exceeded : (S..., 3)
+        Rolling acceleration ``|theta_ddot| r > agv_limits.max_acceleration``.
+    steer_rate_exceeded, steer_acceleration_exceeded : (S..., 3)
+        ``|steer_rate| > max_steer_rate``, ``|steer_acceleration| > max_steer_acceleration``.
+    drive_torque_exceeded, steer_torque_exceeded : (S..., 3)
+        ``|tau_theta| > max_drive_torque``, ``|tau_psi| > max_steer_torque``.
+    ok : (S...)
+        No flag set for any leg, and every output finite.
+    """
+
+    unreachable: BoolArray
+    ill_conditioned: BoolArray
+    lift_off: BoolArray
+    friction_exceeded: BoolArray
+    speed_exceeded: BoolArray
+    acceleration_exceeded: BoolArray
+    steer_rate_exceeded: BoolArray
+    steer_acceleration_exceeded: BoolArray
+    drive_torque_exceeded: BoolArray
+    steer_torque_exceeded: BoolArray
+    ok: BoolArray
+
+    NAMES: ClassVar[tuple[str, ...]] = (
+        'unreachable', 'ill_conditioned', 'lift_off', 'friction_exceeded', 'speed_exceeded',
+        'acceleration_exceeded', 'steer_rate_exceeded', 'steer_acceleration_exceeded',
+        'drive_torque_exceeded', 'steer_torque_exceeded',
+    )
+
+    def violated(self) -> list[str]:
+        """Names of the flags set anywhere in the batch, in the order of :attr:`NAMES`."""
+        return [name for name in self.NAMES if bool(np.any(getattr(self, name)))]
+
+    def counts(self) -> dict[str, int]:
+        """Number of samples (not legs) at which each flag is set."""
+        out = {}
+        for name in self.NAMES:
+            value = np.asarray(getattr(self, name))
+            if value.ndim and value.shape[-1] == 3 and value.ndim == np.ndim(self.ok) + 1:
+                value = np.any(value, axis=-1)
+            out[name] = int(np.count_nonzero(value))
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class ChainResult:
+    """Output of the chain for batch shape S (``(N,)`` for a trajectory, ``()`` for a step).
+
+    Attributes
+    ----------
+    t : ndarray, shape S
+        Sample times [s].
+    ik : agvpm_kinematics.PlatformIK
+        Platform IK: ``b``, ``b_dot``, ``b_ddot`` (and ``b_dddot``) (S..., 3, 3) world, leg
+        angles and frames.
+    forces : LegForces
+        Leg forces on AGVs and platform, revolute moments, normal force, required friction
+        ``mu``, condition number.
+    motion : agvpm_agv.AgvMotion
+        Wheel steer angle (REP 103), steer rate and acceleration, drive rate and
+        acceleration, shape S + (3,).
+    torques : agvpm_agv.AgvTorques
+        ``drive_torque`` (tau_theta) and ``steer_torque`` (tau_psi) [N m], S + (3,).
+    flags : ChainFlags
+        Workspace and limit flags.
+    """
+
+    t: FloatArray
+    ik: PlatformIK
+    forces: LegForces
+    motion: AgvMotion
+    torques: AgvTorques
+    flags: ChainFlags
+
+    @property
+    def b(self) -> FloatArray:
+        """AGV reference points, world, (S..., 3, 3) [m]."""
+        return self.ik.b
+
+    @property
+    def mu(self) -> FloatArray:
+        """Required friction per AGV, (S..., 3) [-]."""
+        return self.forces.mu
+
+    @property
+    def ok(self) -> BoolArray:
+        """No workspace or limit flag set, shape S."""
+        return self.flags.ok
+
+
+class TrajectoryLike(Protocol):
+    """What the chain reads of ``agvpm_kinematics.Trajectory`` (world frame, SI)."""
+
+    @property
+    def t(self) -> FloatArray: ...  # (N,) [s]
+
+    @property
+    def q(self) -> FloatArray: ...  # (N, 3)
+
+    @property
+    def R(self) -> FloatArray: ...  # noqa: N802 -- (N, 3, 3), the paper's symbol
+
+    @property
+    def q_dot(self) -> FloatArray: ...
+
+    @property
+    def omega(self) -> FloatArray: ...
+
+    @property
+    def q_ddot(self) -> FloatArray: ...
+
+    @property
+    def omega_dot(self) -> FloatArray: ...
+
+    @property
+    def q_dddot(self) -> FloatArray | None: ...
+
+    @property
+    def omega_ddot(self) -> FloatArray | None: ...
+
+
+def _flags(config: ChainConfig, ik: PlatformIK, forces: LegForces, motion: AgvMotion,
+           torques: AgvTorques) -> ChainFlags:
+    lim = config.agv_limits
+    r = config.agv.wheel_radius
+    b_dot = ik.b_dot
+    assert b_dot is not None
+    speed = np.sqrt(b_dot[..., 0] * b_dot[..., 0] + b_dot[..., 1] * b_dot[..., 1])
+    per_leg = {
+        'unreachable': ~np.asarray(ik.reachable),
+        'lift_off': forces.lift_off,
+        'friction_exceeded': forces.friction_exceeded,
+        'speed_exceeded': speed > lim.max_speed,
+        'acceleration_exceeded': np.abs(motion.drive_acceleration) * r > lim.max_acceleration,
+        'steer_rate_exceeded': np.abs(motion.steer_rate) > lim.max_steer_rate,
+        'steer_acceleration_exceeded':
+            np.abs(motion.steer_acceleration) > lim.max_steer_acceleration,
+        'drive_torque_exceeded': np.abs(torques.drive_torque) > lim.max_drive_torque,
+        'steer_torque_exceeded': np.abs(torques.steer_torque) > lim.max_steer_torque,
+    }
+    bad = np.zeros(np.shape(forces.condition) + (3,), dtype=bool)
+    for value in per_leg.values():
+        bad |= value
+    finite = (np.isfinite(torques.drive_torque) & np.isfinite(torques.steer_torque)
+              & np.isfinite(motion.steer_angle))
+    ok = ~np.any(bad | ~finite, axis=-1) & ~forces.ill_conditioned & forces.valid
+    return ChainFlags(ill_conditioned=forces.ill_conditioned, ok=ok, **per_leg)
+
+
+def _rates(traj: TrajectoryLike) -> tuple[FloatArray | None, FloatArray | None]:
+    q_dddot = getattr(traj, 'q_dddot', None)
+    omega_ddot = getattr(traj, 'omega_ddot', None)
+    if q_dddot is None and omega_ddot is None:
+        return None, None
+    q = np.asarray(traj.q)
+    return (np.zeros_like(q) if q_dddot is None else np.asarray(q_dddot),
+            np.zeros_like(q) if omega_ddot is None else np.asarray(omega_ddot))
+
+
+def solve_trajectory(
+    config: ChainConfig,
+    traj: TrajectoryLike,
+    initial_heading: ArrayLike | None = None,
+) -> ChainResult:
+    """Run the chain along a whole trajectory at once (vectorised, no loop over samples).
+
+    Parameters
+    ----------
+    config : ChainConfig
+        Mechanism, platform, AGV parameters and limits.
+    traj : agvpm_kinematics.Trajectory
+        ``t`` (N,) [s]; ``q``, ``q_dot``, ``q_ddot`` (N, 3) world [m, m/s, m/s^2]; ``R``
+        (N, 3, 3) platform_to_world; ``omega``, ``omega_dot`` (N, 3) world [rad/s, rad/s^2];
+        optionally ``q_dddot``, ``omega_ddot`` (N, 3) [m/s^3, rad/s^3]. With the jerks the
+        steer acceleration is exact; without them it is the backward difference of paper
+        eq 24 with the sample interval of ``t`` (which must then be uniform).
+    initial_heading : array_like, shape (3,) or scalar, optional
+        Wheel headings before the first sample (REP 103) [rad]; default: the heading of each
+        AGV's first motion (``agvpm_agv.agv_ik`` looks ahead).
+
+    Returns
+    -------
+    ChainResult
+        Batch shape (N,).
+    """
+    mech = config.mechanism
+    t = np.asarray(traj.t, dtype=np.float64)
+    q_dddot, omega_ddot = _rates(traj)
+    ik = platform_ik(mech, traj.q, traj.R, traj.q_dot, traj.omega, traj.q_ddot, traj.omega_dot,
+                     q_dddot, omega_ddot)
+    forces = platform_inverse_dynamics(mech, config.platform, ik, traj.R, traj.omega,
+                                       traj.omega_dot, traj.q_ddot, config.limits)
+    dt = None
+    if ik.b_dddot is None and t.size > 1:
+        steps = np.diff(t)
+        dt = float(steps[0])
+        if not np.allclose(steps, dt, rtol=1e-9, atol=0.0):
+            raise ValueError('eq 24 needs uniformly sampled t when the trajectory has no jerk')
+    assert ik.b_dot is not None and ik.b_ddot is not None
+    motion = agv_ik(config.agv, ik.b_dot, ik.b_ddot, ik.b_dddot, dt=dt,
+                    initial_heading=initial_heading, time_axis=True)
+    torques = agv_inverse_dynamics(config.agv, motion, ik.b_ddot, forces.force_on_agv)
+    return ChainResult(t=t, ik=ik, forces=forces, motion=motion, torques=torques,
+                       flags=_flags(config, ik, forces, motion, torques))
+
+
+class ChainStepper:
+    """Streaming chain for the controller: one sample per :meth:`step`.
+
+    Keeps the AGV steer state (held heading, its branch, the previous steer rate for eq 24)
+    between calls. Fed the samples of a trajectory one by one it returns what
+    :func:`solve_trajectory` returns for them, given the same ``initial_heading``
+    (``solve_trajectory`` without one looks ahead to each AGV's first motion, which a
+    stepper cannot; seed it with ``agvpm_agv.first_motion_heading`` to compare).
+
+    Parameters
+    ----------
+    config : ChainConfig
+        Mechanism, platform, AGV parameters and limits.
+    initial_heading : array_like, shape (3,) or scalar, optional
+        Current wheel headings (REP 103) [rad], e.g. read from the AGVs. Omitted: unknown
+        until each AGV first moves.
+    """
+
+    def __init__(self, config: ChainConfig, initial_heading: ArrayLike | None = None) -> None:
+        self.config = config
+        self._tracker = SteerTracker(config.agv, initial_heading)
+        self._t_prev: float | None = None
+
+    def reset(self, initial_heading: ArrayLike | None = None) -> None:
+        """Forget the steer history; optionally set the current wheel headings [rad]."""
+        self._tracker.reset(initial_heading)
+        self._t_prev = None
+
+    @property
+    def heading(self) -> FloatArray | None:
+        """Current wheel headings (REP 103), shape (3,) [rad]; None before any heading."""
+        return self._tracker.heading
+
+    def step(
+        self,
+        t: float,
+        q: ArrayLike,
+        R: ArrayLike,
+        q_dot: ArrayLike,
+        omega: ArrayLike,
+        q_ddot: ArrayLike,
+        omega_dot: ArrayLike,
+        q_dddot: ArrayLike | None = None,
+        omega_ddot: ArrayLike | None = None,
+    ) -> ChainResult:
+        """Run the chain for one sample.
+
+        Parameters
+        ----------
+        t : float
+            Sample time [s]; the interval to the previous step feeds eq 24 when no jerk is
+            given.
+        q, q_dot, q_ddot : array_like, shape (3,)
+            Platform mass centre position, velocity, acceleration, world [m, m/s, m/s^2].
+        R : array_like, shape (3, 3)
+            ``platform_to_world`` rotation.
+        omega, omega_dot : array_like, shape (3,)
+            Platform angular velocity and acceleration, world [rad/s, rad/s^2].
+        q_dddot, omega_ddot : array_like, shape (3,), optional
+            Jerks, world [m/s^3, rad/s^3]; given, the steer acceleration is exact.
+
+        Returns
+        -------
+        ChainResult
+            Batch shape ().
+        """
+        config = self.config
+        mech = config.mechanism
+        if q_dddot is not None or omega_ddot is not None:
+            q_dddot = (0.0, 0.0, 0.0) if q_dddot is None else q_dddot
+            omega_ddot = (0.0, 0.0, 0.0) if omega_ddot is None else omega_ddot
+        ik = platform_ik(mech, q, R, q_dot, omega, q_ddot, omega_dot, q_dddot, omega_ddot)
+        forces = platform_inverse_dynamics(mech, config.platform, ik, R, omega, omega_dot,
+                                           q_ddot, config.limits)
+        t = float(t)
+        dt = None if self._t_prev is None else t - self._t_prev
+        if dt is not None and not dt > 0.0:
+            raise ValueError(f'step times must increase, got {self._t_prev} then {t}')
+        assert ik.b_dot is not None and ik.b_ddot is not None
+        motion = self._tracker.update(ik.b_dot, ik.b_ddot, ik.b_dddot, dt=dt)
+        self._t_prev = t
+        torques = agv_inverse_dynamics(config.agv, motion, ik.b_ddot, forces.force_on_agv)
+        return ChainResult(t=np.array(t), ik=ik, forces=forces, motion=motion,
+                           torques=torques, flags=_flags(config, ik, forces, motion, torques))
