@@ -329,7 +329,7 @@ def test_builtin_table_follows_the_suite_contract(tmp_path: pathlib.Path) -> Non
                                recorder_module='agvpm_bringup.tools.echo')
     assert table[0].name == 'recorder' and table[0].stop_last
     assert list(table[0].argv) == ['PY', '-m', 'agvpm_bringup.tools.echo', '-o',
-                                   str(tmp_path / 'r')]
+                                   str(tmp_path / 'r' / 'bag')]
     assert [s.name for s in table] == ['recorder', 'controller', 'agv1', 'agv2', 'agv3',
                                        'observer']
     assert [s.name for s in launch.select(table, ['agv3', 'agv1'])] == ['agv1', 'agv3']

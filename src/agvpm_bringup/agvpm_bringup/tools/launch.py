@@ -6,13 +6,13 @@ Usage: ``agvpm launch [--params FILE] [--only NAMES] [--maneuver paper1|paper2|N
 
 The processes are those of the suite table: ``controller``, ``agv1``, ``agv2``, ``agv3``,
 ``observer``, ``maneuver`` (with ``--maneuver``) and ``recorder`` (unless ``--no-record``;
-into ``<runs-dir>/<UTC timestamp>/``). Each is given the parameter file and the launcher's
-environment, and each line it prints is shown prefixed with ``[name]`` (coloured on a
-terminal). Ctrl-C or SIGTERM stops them all: SIGINT to each, then SIGTERM, then SIGKILL
-after timeouts. When one of them exits, the launcher reports which and with what code and
-stops the others (``--respawn NAMES`` restarts those instead, with a growing back-off; a
-maneuver publisher that ends with code 0 has simply finished). ``--only agv2,agv3`` starts
-a subset, e.g. the drivers on another machine of the same ROS domain.
+the bag goes to ``<runs-dir>/<UTC timestamp>/bag``). Each is given the parameter file and
+the launcher's environment, and each line it prints is shown prefixed with ``[name]``
+(coloured on a terminal). Ctrl-C or SIGTERM stops them all: SIGINT to each, then SIGTERM,
+then SIGKILL after timeouts. When one of them exits, the launcher reports which and with
+what code and stops the others (``--respawn NAMES`` restarts those instead, with a growing
+back-off; a maneuver publisher that ends with code 0 has simply finished). ``--only
+agv2,agv3`` starts a subset, e.g. the drivers on another machine of the same ROS domain.
 
 The launcher is plain process management: it does not import rclpy. Children run in their
 own process groups (a signal reaches a child's own subprocesses too) and, on Linux, receive
@@ -133,7 +133,8 @@ def build_table(params_file: str | os.PathLike[str], *, maneuver: str | None = N
     record : bool
         Include the recorder (skipped with a warning when ``recorder_module`` is missing).
     run_dir : path or None
-        Output directory of the recorder; required when ``record``.
+        Directory of this run; the recorder writes the bag ``<run_dir>/bag``. Required
+        when ``record``.
     python : str
         Interpreter of the Python processes.
     recorder_module : str
@@ -149,7 +150,7 @@ def build_table(params_file: str | os.PathLike[str], *, maneuver: str | None = N
             if run_dir is None:
                 raise ValueError('record needs a run_dir')
             table.append(ProcessSpec(RECORDER, (python, '-m', recorder_module, '-o',
-                                                os.fspath(run_dir)),
+                                                os.fspath(pathlib.Path(run_dir) / 'bag')),
                                      module=recorder_module, stop_last=True))
         elif warn is not None:
             warn(f'recorder module {recorder_module} is not installed: not recording')
@@ -506,7 +507,7 @@ def main(argv: list[str] | None = None) -> int:
                         help='publishing rate of the maneuver publisher [Hz]')
     parser.add_argument('--no-record', action='store_true', help='do not start the recorder')
     parser.add_argument('--runs-dir', default='runs',
-                        help='the recorder writes into RUNS_DIR/<UTC timestamp>/ (default runs)')
+                        help='the recorder writes RUNS_DIR/<UTC timestamp>/bag (default runs)')
     parser.add_argument('--exit-after-maneuver', action='store_true',
                         help='end the launch (status 0) when the maneuver publisher exits')
     parser.add_argument('--domain-id', type=int, metavar='N',
@@ -590,8 +591,6 @@ def main(argv: list[str] | None = None) -> int:
     env.setdefault('RCUTILS_COLORIZED_OUTPUT', '1' if colour else '0')
     if args.domain_id is not None:
         env['ROS_DOMAIN_ID'] = str(args.domain_id)
-    if any(s.name == RECORDER for s in table):
-        run_dir.parent.mkdir(parents=True, exist_ok=True)
     launcher = Launcher(table, out=out, colour=colour, env=env, respawn=respawn,
                         exit_after=MANEUVER if args.exit_after_maneuver else None,
                         sigint_timeout=args.sigint_timeout,
