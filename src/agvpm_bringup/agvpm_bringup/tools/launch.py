@@ -409,7 +409,7 @@ class Launcher:
         for group in (first, last):
             if group:
                 self._stop_group(group)
-        for c in running:
+        for c in first + last:
             if c.proc.poll() is None:
                 c.proc.wait()
             c.reader.join(timeout=2.0)
