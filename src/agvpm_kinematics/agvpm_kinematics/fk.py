@@ -1,0 +1,157 @@
+"""Platform forward kinematics: the pose from the AGV reference points (Newton's method).
+
+Unknowns: the platform position ``q`` and a world-frame rotation increment ``delta``
+(``R <- exp([delta]x) R``), six in all. Constraints, two per leg (paper eqs. 1-2, 14-16 read
+backwards), with ``e_i = q + R p^i - b_i`` (the leg vector ``r_i``):
+
+* ``f_i = |e_i| - l_i = 0`` (fixed leg length),
+* ``g_i = e_i . x_i = 0`` (the leg lies in its plane, normal to the revolute axis), with
+  ``x_i`` fixed in the world for ``ball_top`` and ``x_i = R x^p_i`` for ``ball_bottom``.
+
+Analytic Jacobian, for a step ``(dq, delta)``:
+``df_i = e^_i . dq + (p_abs^i x e^_i) . delta`` with ``e^ = e / |e|``;
+``dg_i = x_i . dq + (p_abs^i x x_i) . delta`` (ball_top) or
+``dg_i = x_i . dq + (x_i x (q - b_i)) . delta`` (ball_bottom, since ``x_i`` turns with the
+platform).
+
+The mechanism has several assembly modes; Newton converges to the one nearest the guess.
+The inverse kinematics picks the mode with the legs leaning outward, so a guess near the
+expected pose (e.g. the previous sample) is needed to recover it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .mechanism import Mechanism
+from .rotation import rotvec_to_matrix
+
+__all__ = ['FKResult', 'forward_kinematics']
+
+# Largest rotation [rad] of one Newton step; steps are scaled down beyond it (far from the
+# solution only: near it the steps are tiny and this never acts).
+_MAX_ROTATION_STEP = 0.5
+
+
+@dataclass(frozen=True)
+class FKResult:
+    """Result of :func:`forward_kinematics` for batch shape ``S``.
+
+    Attributes
+    ----------
+    q : ndarray, shape S + (3,)
+        Platform mass centre, world frame [m].
+    R : ndarray, shape S + (3, 3)
+        ``platform_to_world`` rotation matrix.
+    converged : ndarray of bool, shape S
+        ``residual <= tol`` reached within ``max_iter`` iterations.
+    iterations : ndarray of int, shape S
+        Newton steps taken per sample.
+    residual : ndarray, shape S
+        Largest absolute constraint violation at the returned pose [m]; NaN if the
+        iteration broke down.
+    """
+
+    q: NDArray[np.float64]
+    R: NDArray[np.float64]
+    converged: NDArray[np.bool_]
+    iterations: NDArray[np.int64]
+    residual: NDArray[np.float64]
+
+
+def _residual(mech: Mechanism, q: NDArray[np.float64], R: NDArray[np.float64],
+              b: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
+    """Constraints (n, 6) and the pieces of the Jacobian, for n samples."""
+    p = np.matmul(R, mech.attach_platform.T).swapaxes(-1, -2)           # (n, 3 legs, 3)
+    if mech.layout == 'ball_top':
+        x = np.broadcast_to(mech.joint_axis, p.shape)
+    else:
+        x = np.matmul(R, mech.joint_axis.T).swapaxes(-1, -2)
+    e = q[:, None, :] + p - b
+    length = np.sqrt(np.sum(e * e, axis=-1))
+    f = np.concatenate([length - mech.leg_length, np.sum(e * x, axis=-1)], axis=-1)
+    return f, p, x, e, length
+
+
+def forward_kinematics(mech: Mechanism, b: ArrayLike, q_guess: ArrayLike, R_guess: ArrayLike,
+                       tol: float = 1e-12, max_iter: int = 50) -> FKResult:
+    """Platform pose from the AGV reference points (Newton on 6 unknowns, batched).
+
+    Parameters
+    ----------
+    mech : Mechanism
+        Geometry and joint layout.
+    b : array_like, shape (..., 3, 3)
+        AGV reference points (lower joint centres) per leg, world frame [m].
+    q_guess : array_like, shape (..., 3)
+        Initial platform position, world frame [m].
+    R_guess : array_like, shape (..., 3, 3)
+        Initial ``platform_to_world`` rotation (must be a rotation matrix).
+    tol : float
+        Convergence threshold on the largest constraint violation [m].
+    max_iter : int
+        Largest number of Newton steps.
+
+    Returns
+    -------
+    FKResult
+        Batch shape ``S`` is the broadcast of the batch shapes of the inputs. Samples that
+        do not converge keep their last iterate and are flagged ``converged = False``.
+    """
+    b_arr = np.asarray(b, dtype=np.float64)
+    q0 = np.asarray(q_guess, dtype=np.float64)
+    R0 = np.asarray(R_guess, dtype=np.float64)
+    if b_arr.ndim < 2 or b_arr.shape[-2:] != (3, 3):
+        raise ValueError(f'b: expected shape (..., 3, 3), got {b_arr.shape}')
+    if q0.ndim < 1 or q0.shape[-1] != 3:
+        raise ValueError(f'q_guess: expected shape (..., 3), got {q0.shape}')
+    if R0.ndim < 2 or R0.shape[-2:] != (3, 3):
+        raise ValueError(f'R_guess: expected shape (..., 3, 3), got {R0.shape}')
+    if max_iter < 0:
+        raise ValueError(f'max_iter must be >= 0, got {max_iter}')
+    shape = np.broadcast_shapes(b_arr.shape[:-2], q0.shape[:-1], R0.shape[:-2])
+    n = int(np.prod(shape, dtype=np.int64))
+    bb = np.broadcast_to(b_arr, shape + (3, 3)).reshape(n, 3, 3)
+    q = np.array(np.broadcast_to(q0, shape + (3,)).reshape(n, 3))
+    R = np.array(np.broadcast_to(R0, shape + (3, 3)).reshape(n, 3, 3))
+    ball_top = mech.layout == 'ball_top'
+    f = _residual(mech, q, R, bb)[0]
+    residual = np.max(np.abs(f), axis=-1)
+    converged = residual <= tol
+    iterations = np.zeros(n, dtype=np.int64)
+    for _ in range(max_iter):
+        active = np.flatnonzero(~converged & np.isfinite(residual))
+        if active.size == 0:
+            break
+        qa, Ra, ba = q[active], R[active], bb[active]
+        f, p, x, e, length = _residual(mech, qa, Ra, ba)
+        e_hat = e / length[..., None]
+        jac = np.empty((active.size, 6, 6))
+        jac[:, 0:3, 0:3] = e_hat
+        jac[:, 0:3, 3:6] = np.cross(p, e_hat)
+        jac[:, 3:6, 0:3] = x
+        if ball_top:
+            jac[:, 3:6, 3:6] = np.cross(p, x)
+        else:
+            jac[:, 3:6, 3:6] = np.cross(x, (qa[:, None, :] - ba))
+        rhs = -f[..., None]
+        try:
+            step = np.linalg.solve(jac, rhs)[..., 0]
+        except np.linalg.LinAlgError:     # a singular Jacobian somewhere in the batch
+            step = (np.linalg.pinv(jac) @ rhs)[..., 0]
+        rot = np.sqrt(np.sum(step[:, 3:] ** 2, axis=-1))
+        scale = np.minimum(1.0, _MAX_ROTATION_STEP / np.maximum(rot, 1e-300))
+        step = step * scale[:, None]
+        q[active] = qa + step[:, :3]
+        R[active] = rotvec_to_matrix(step[:, 3:]) @ Ra
+        iterations[active] += 1
+        f_new = _residual(mech, q[active], R[active], ba)[0]
+        residual[active] = np.max(np.abs(f_new), axis=-1)
+        converged[active] = residual[active] <= tol
+    residual = np.where(np.isfinite(residual), residual, np.nan)
+    return FKResult(q=q.reshape(shape + (3,)), R=R.reshape(shape + (3, 3)),
+                    converged=converged.reshape(shape), iterations=iterations.reshape(shape),
+                    residual=residual.reshape(shape))
