@@ -87,3 +87,41 @@ def symmetric_factory() -> Callable[..., tuple[types.SimpleNamespace, types.Simp
 @pytest.fixture
 def mech_factory() -> Callable[..., types.SimpleNamespace]:
     return mech_stub
+
+
+def random_trajectory(rng: np.random.Generator, n: int = 2000, rate_hz: float = 500.0,
+                      with_jerk: bool = True):
+    """Smooth trajectory from seeded random sinusoids, with analytic rates (not a maneuver).
+
+    Position: q0 + sum_k A_k sin(w_k t + p_k) about a level start pose 0.15 m up; orientation:
+    R = exp(theta(t) [a]x) about a fixed random axis a, so omega = theta' a (world) and its
+    derivatives are theta'' a and theta''' a.
+    """
+    t = np.arange(n) / rate_hz
+    w = rng.uniform(0.5, 3.0, size=(4, 1, 1))
+    amp = rng.normal(scale=0.01, size=(4, 1, 3))
+    phase = rng.uniform(0, 2 * np.pi, size=(4, 1, 3))
+    arg = w * t[None, :, None] + phase
+    q = np.array([0.0, 0.0, 0.15]) + np.sum(amp * np.sin(arg), axis=0)
+    q_dot = np.sum(amp * w * np.cos(arg), axis=0)
+    q_ddot = np.sum(-amp * w**2 * np.sin(arg), axis=0)
+    q_dddot = np.sum(-amp * w**3 * np.cos(arg), axis=0)
+    axis = _unit(rng.normal(size=3) + [0.0, 0.0, 1.5])
+    v = rng.uniform(0.5, 3.0, size=(3, 1))
+    b = rng.normal(scale=0.05, size=(3, 1))
+    psi = rng.uniform(0, 2 * np.pi, size=(3, 1))
+    ang = v * t + psi
+    theta = np.sum(b * np.sin(ang), axis=0)
+    derivs = [np.sum(b * v**k * np.sin(ang + k * np.pi / 2), axis=0) for k in (1, 2, 3)]
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    R = (np.eye(3) + np.sin(theta)[:, None, None] * K
+         + (1 - np.cos(theta))[:, None, None] * (K @ K))
+    omega, omega_dot, omega_ddot = (d[:, None] * axis for d in derivs)
+    return types.SimpleNamespace(
+        t=t, q=q, q_dot=q_dot, q_ddot=q_ddot, q_dddot=q_dddot if with_jerk else None, R=R,
+        omega=omega, omega_dot=omega_dot, omega_ddot=omega_ddot if with_jerk else None)
+
+
+@pytest.fixture
+def trajectory_factory() -> Callable[..., types.SimpleNamespace]:
+    return random_trajectory
