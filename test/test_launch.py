@@ -36,9 +36,9 @@ if mode == 'stubborn':
 if mode == 'parent':
     child = subprocess.Popen(['sleep', '300'])
     print(f'grandchild {child.pid}', flush=True)
-print(f'ready {name}', flush=True)
-print(f'to stderr {name}', file=sys.stderr, flush=True)
-try:
+try:  # from before 'ready': a SIGINT after it is always caught
+    print(f'ready {name}', flush=True)
+    print(f'to stderr {name}', file=sys.stderr, flush=True)
     if mode in ('crash', 'finish'):
         time.sleep(arg)
         print(f'exiting {name}', flush=True)
