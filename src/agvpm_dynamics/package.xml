@@ -7,8 +7,12 @@
   <maintainer email="maintainers@agvpm.dev">agvpm maintainers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
   <exec_depend>agvpm_kinematics</exec_depend>
+  <exec_depend>agvpm_agv</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
   <test_depend>python3-pytest</test_depend>
+  <!-- MuJoCo (PyPI: mujoco) is the independent simulator of test_mujoco.py only. -->
   <export>
     <build_type>ament_python</build_type>
   </export>

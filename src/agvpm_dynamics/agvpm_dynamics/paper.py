@@ -95,66 +95,64 @@ def quoted_figures(runs: dict[tuple[str, int], Run]) -> list[dict[str, Any]]:
     """
     rows: list[dict[str, Any]] = []
 
-    def row(quantity: str, paper: str, top: str, bottom: str, verdict: str,
-            **values: Any) -> None:
-        rows.append({'quantity': quantity, 'paper': paper, 'ball_top': top,
-                     'ball_bottom': bottom, 'verdict': verdict, 'values': values})
+    def row(quantity: str, paper: str, cells: Sequence[str], verdict: str,
+            values: dict[str, Any]) -> None:
+        rows.append({'quantity': quantity, 'paper': paper, 'ball_top': cells[0],
+                     'ball_bottom': cells[1], 'verdict': verdict, 'values': values})
 
     m1 = {lay: runs[lay, 1].result for lay in LAYOUTS}
     m2 = {lay: runs[lay, 2].result for lay in LAYOUTS}
     elev = {lay: np.degrees(m1[lay].ik.elevation) for lay in LAYOUTS}
-    row('leg angle beta, start of maneuver 1 [deg]', '48.6',
-        *(f'{elev[lay][0].mean():.2f}' for lay in LAYOUTS), 'agrees',
-        **{lay: float(elev[lay][0].mean()) for lay in LAYOUTS})
-    row('leg angle beta, end of maneuver 1 [deg]', '71.8',
-        *(f'{elev[lay][-1].mean():.2f}' for lay in LAYOUTS), 'agrees',
-        **{lay: float(elev[lay][-1].mean()) for lay in LAYOUTS})
-    mu0 = {lay: float(np.max(m1[lay].mu[0])) for lay in LAYOUTS}
-    mu1 = {lay: float(np.max(m1[lay].mu[-1])) for lay in LAYOUTS}
-    row('required friction mu, start of maneuver 1', 'about 0.9',
-        *(f'{mu0[lay]:.3f}' for lay in LAYOUTS), 'agrees (cot 48.6 deg = 0.882)', **mu0)
-    row('required friction mu, end of maneuver 1', 'about 0.3',
-        *(f'{mu1[lay]:.3f}' for lay in LAYOUTS), 'agrees (cot 71.8 deg = 0.329)', **mu1)
+    for index, when, paper in ((0, 'start', '48.6'), (-1, 'end', '71.8')):
+        value = {lay: float(elev[lay][index].mean()) for lay in LAYOUTS}
+        row(f'leg angle beta, {when} of maneuver 1 [deg]', paper,
+            [f'{value[lay]:.2f}' for lay in LAYOUTS], 'agrees', value)
+    for index, when, paper, beta in ((0, 'start', 'about 0.9', 48.6),
+                                     (-1, 'end', 'about 0.3', 71.8)):
+        value = {lay: float(np.max(m1[lay].mu[index])) for lay in LAYOUTS}
+        cot = 1.0 / math.tan(math.radians(beta))
+        row(f'required friction mu, {when} of maneuver 1', paper,
+            [f'{value[lay]:.3f}' for lay in LAYOUTS], f'agrees (cot {beta} deg = {cot:.3f})',
+            value)
     mu_peak = {lay: float(np.max(m1[lay].mu)) for lay in LAYOUTS}
     row('peak required friction, maneuver 1', '(Figure 9)',
-        *(f'{mu_peak[lay]:.3f}' for lay in LAYOUTS), 'layouts differ', **mu_peak)
+        [f'{mu_peak[lay]:.3f}' for lay in LAYOUTS], 'layouts differ', mu_peak)
     db = float(np.max(np.abs(m1['ball_top'].b - m1['ball_bottom'].b)))
     df = float(np.max(np.abs(m1['ball_top'].forces.force_on_agv
                              - m1['ball_bottom'].forces.force_on_agv)))
-    row('maneuver 1 (pure translation): layouts behave identically',
-        'identical, all plots', f'AGV paths differ by {db:.1e} m',
-        f'leg forces differ by up to {df:.3f} N',
-        'kinematics yes, forces no', b_difference=db, force_difference=df)
+    row('maneuver 1 (pure translation): layouts behave identically', 'identical, all plots',
+        [f'AGV paths differ by {db:.1e} m', f'leg forces differ by up to {df:.3f} N'],
+        'kinematics yes, forces no', {'b_difference': db, 'force_difference': df})
     beta2 = {lay: np.degrees(m2[lay].ik.elevation) for lay in LAYOUTS}
     row('leg angle, maneuver 2 [deg]', '48.6 throughout',
-        *(f'{beta2[lay].min():.2f} to {beta2[lay].max():.2f}' for lay in LAYOUTS), 'agrees',
-        **{lay: (float(beta2[lay].min()), float(beta2[lay].max())) for lay in LAYOUTS})
+        [f'{beta2[lay].min():.2f} to {beta2[lay].max():.2f}' for lay in LAYOUTS], 'agrees',
+        {lay: (float(beta2[lay].min()), float(beta2[lay].max())) for lay in LAYOUTS})
     fz = {lay: -m2[lay].forces.force_on_agv[..., 2] for lay in LAYOUTS}
     fz_range = {lay: float(np.max(np.ptp(fz[lay], axis=0))) for lay in LAYOUTS}
     row('vertical leg force, maneuver 2 [N]', 'constant',
-        *(f'{fz[lay].mean():.4f}, range {fz_range[lay]:.1e}' for lay in LAYOUTS), 'agrees',
-        **fz_range)
+        [f'{fz[lay].mean():.4f}, range {fz_range[lay]:.1e}' for lay in LAYOUTS], 'agrees',
+        fz_range)
     mu_range = {lay: float(np.max(np.ptp(m2[lay].mu, axis=0))) for lay in LAYOUTS}
     row('required friction mu, maneuver 2', 'constant for ball_bottom',
-        *(f'{m2[lay].mu.min():.4f} to {m2[lay].mu.max():.4f}' for lay in LAYOUTS),
+        [f'{m2[lay].mu.min():.4f} to {m2[lay].mu.max():.4f} (range {mu_range[lay]:.1e})'
+         for lay in LAYOUTS],
         'agrees' if mu_range['ball_bottom'] < 1e-3 < mu_range['ball_top'] else 'differs',
-        **mu_range)
+        mu_range)
     for maneuver, res in ((1, m1), (2, m2)):
-        lengths = {lay: path_length(res[lay].b) for lay in LAYOUTS}
+        lengths = {lay: float(path_length(res[lay].b).mean()) for lay in LAYOUTS}
         paper = ('same for both layouts' if maneuver == 1
                  else 'far smaller with revolutes at the AGVs (ball_top)')
-        ratio = float(lengths['ball_bottom'].mean() / lengths['ball_top'].mean())
+        ratio = lengths['ball_bottom'] / lengths['ball_top']
         row(f'AGV path length, maneuver {maneuver} [m]', paper,
-            *(f'{lengths[lay].mean():.4f}' for lay in LAYOUTS),
-            f'ratio bottom/top {ratio:.2f}',
-            **{lay: float(lengths[lay].mean()) for lay in LAYOUTS}, ratio=ratio)
+            [f'{lengths[lay]:.4f}' for lay in LAYOUTS], f'ratio bottom/top {ratio:.2f}',
+            {**lengths, 'ratio': ratio})
     steer = {lay: max(float(np.max(np.abs(runs[lay, m].result.torques.steer_torque)))
                       for m in MANEUVERS) for lay in LAYOUTS}
     row('steering torque [N m]', 'extremely small',
-        *(f'max {steer[lay]:.1e}' for lay in LAYOUTS), 'agrees', **steer)
+        [f'max {steer[lay]:.1e}' for lay in LAYOUTS], 'agrees', steer)
     hold = {lay: float(np.max(np.abs(m1[lay].torques.drive_torque[0]))) for lay in LAYOUTS}
     row('drive torque with the AGVs at rest [N m]', 'not zero (holding)',
-        *(f'{hold[lay]:.4f}' for lay in LAYOUTS), 'agrees', **hold)
+        [f'{hold[lay]:.4f}' for lay in LAYOUTS], 'agrees', hold)
     return rows
 
 
