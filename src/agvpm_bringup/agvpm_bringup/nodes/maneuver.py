@@ -2,7 +2,8 @@
 ``/platform/command`` (``agvpm_msgs/PlatformCommand``) on a wall-clock schedule, then exits.
 
 Usage: ``agvpm maneuver --ros-args [--params-file P] -p maneuver:=paper1 -p rate_hz:=100.0
-[-p repeat:=N] [-p start_delay:=1.0]``, or a general 6-dof segment from the start pose:
+[-p repeat:=N] [-p start_delay:=1.0]``, or a general 6-dof segment from the start pose
+(default the paper's; ``segment.start_position``, ``segment.start_rotation``):
 ``-p maneuver:=segment -p segment.translation:=[0.1,0.0,0.02]
 -p segment.rotation:=[0.0,0.0,0.2] -p segment.duration:=2.0``.
 
@@ -156,9 +157,10 @@ def params_file_from_args(args: Sequence[str]) -> str | None:
 def load_mechanism(params_file: str | None) -> tuple[Any, str]:
     """The mechanism of the parameter file, and where it came from.
 
-    Uses ``agvpm_bringup.config.load_chain_config`` on ``params_file`` (default: the
-    installed ``share/agvpm_bringup/config/agvpm.yaml``); the paper's mechanism
-    (``Mechanism.default()``) when there is no file or no loader.
+    Reads ``params_file`` (default: the installed ``share/agvpm_bringup/config/agvpm.yaml``)
+    with ``agvpm_bringup.config.load_chain_config`` when the package provides it, else with
+    the library's ``agvpm_dynamics.chain.ChainConfig.from_yaml`` (section ``mechanism``);
+    the paper's mechanism (``Mechanism.default()``) when there is no file.
     """
     from agvpm_kinematics import Mechanism
 
@@ -170,30 +172,64 @@ def load_mechanism(params_file: str | None) -> tuple[Any, str]:
             params_file = str(path) if path.is_file() else None
         except Exception:  # noqa: BLE001 -- no ament index: stay with the default
             params_file = None
-    try:
-        config_module = importlib.import_module('agvpm_bringup.config')
-    except ImportError:
-        return Mechanism.default(), 'Mechanism.default() (no agvpm_bringup.config yet)'
     if params_file is None:
         return Mechanism.default(), 'Mechanism.default() (no parameter file)'
-    config = config_module.load_chain_config(params_file)
+    try:
+        loader = importlib.import_module('agvpm_bringup.config').load_chain_config
+    except (ImportError, AttributeError):
+        from agvpm_dynamics.chain import ChainConfig
+
+        loader = ChainConfig.from_yaml
+    config = loader(params_file)
     mech = config if isinstance(config, Mechanism) else config.mechanism
     return mech, params_file
 
 
-def build_trajectory(mech: Any, maneuver: str, rate_hz: float, duration: float,
-                     translation: Sequence[float], rotation: Sequence[float],
-                     segment_duration: float) -> Any:
-    """Sample the named maneuver of the library (one library call)."""
+def build_trajectory(mech: Any, maneuver: str, rate_hz: float, *, duration: float = 0.0,
+                     translation: Sequence[float] = (0.0, 0.0, 0.0),
+                     rotation: Sequence[float] = (0.0, 0.0, 0.0), segment_duration: float = 2.0,
+                     start_position: Sequence[float] | None = None,
+                     start_rotation: Sequence[float] = (0.0, 0.0, 0.0)) -> Any:
+    """Sample the named maneuver of the library (one library call).
+
+    Parameters
+    ----------
+    mech : agvpm_kinematics.Mechanism
+        Geometry (fixes the start height of the paper's maneuvers).
+    maneuver : {'paper1', 'paper2', 'segment'}
+        ``paper_maneuver_1``, ``paper_maneuver_2``, or ``segment`` from the start pose.
+    rate_hz : float
+        Sample rate [Hz].
+    duration : float
+        Length of paper1/paper2 [s]; 0: the library's default.
+    translation : sequence of 3 float
+        segment: displacement of the mass centre, world [m].
+    rotation : sequence of 3 float
+        segment: rotation vector (fixed axis), world [rad].
+    segment_duration : float
+        segment: duration of the move, which starts at t = 0 [s].
+    start_position : sequence of 3 float or None
+        segment: start position of the mass centre, world [m]; None: the paper's start pose
+        (level, above the origin, legs at 48.6 deg).
+    start_rotation : sequence of 3 float
+        segment: start orientation as a rotation vector, world [rad].
+
+    Returns
+    -------
+    agvpm_kinematics.Trajectory
+    """
     import agvpm_kinematics as kin
 
     if maneuver in ('paper1', 'paper2'):
         fn = kin.paper_maneuver_1 if maneuver == 'paper1' else kin.paper_maneuver_2
         return fn(mech, rate_hz=rate_hz, **({'duration': duration} if duration > 0 else {}))
     if maneuver == 'segment':
-        return kin.segment(mech, translation=np.asarray(translation, dtype=np.float64),
-                           rotation=np.asarray(rotation, dtype=np.float64),
-                           duration=segment_duration, rate_hz=rate_hz)
+        if start_position is None:
+            start_position = (0.0, 0.0, kin.height_for_leg_angle(mech))
+        t = kin.sample_times(rate_hz, segment_duration)
+        return kin.segment(t, 0.0, segment_duration, start_position,
+                           kin.rotvec_to_matrix(np.asarray(start_rotation, dtype=np.float64)),
+                           translation, rotation)
     raise ValueError(f'unknown maneuver {maneuver!r}; one of {", ".join(MANEUVERS)}')
 
 
@@ -226,16 +262,27 @@ class ManeuverPublisher(Node):
             'segment.rotation', [0.0, 0.0, 0.0],
             'segment: rotation vector of the platform (axis times angle), world [rad]')]
         segment_duration = float(declare('segment.duration', 2.0, 'segment: duration [s]'))
+        start_position = [float(v) for v in declare(
+            'segment.start_position', [0.0, 0.0, 0.0],
+            'segment: start position of the mass centre, world [m]; all zero: the paper '
+            'start pose (level above the origin, legs at 48.6 deg)')]
+        start_rotation = [float(v) for v in declare(
+            'segment.start_rotation', [0.0, 0.0, 0.0],
+            'segment: start orientation as a rotation vector, world [rad]')]
         self.frame_id = str(declare('frame_id', 'world', 'header.frame_id of the commands'))
         if not (self.rate_hz > 0.0 and math.isfinite(self.rate_hz)):
             raise ValueError(f'rate_hz must be positive, got {self.rate_hz}')
         if self.repeat < 1:
             raise ValueError(f'repeat must be >= 1, got {self.repeat}')
-        if len(translation) != 3 or len(rotation) != 3:
-            raise ValueError('segment.translation and segment.rotation need 3 numbers')
+        if any(len(v) != 3 for v in (translation, rotation, start_position, start_rotation)):
+            raise ValueError('segment.translation, .rotation, .start_position and '
+                             '.start_rotation need 3 numbers each')
         mech, source = load_mechanism(params_file_from_args(args))
-        traj = build_trajectory(mech, self.maneuver, self.rate_hz, duration, translation,
-                                rotation, segment_duration)
+        traj = build_trajectory(
+            mech, self.maneuver, self.rate_hz, duration=duration, translation=translation,
+            rotation=rotation, segment_duration=segment_duration,
+            start_position=start_position if any(start_position) else None,
+            start_rotation=start_rotation)
         self.traj = back_and_forth(traj, self.repeat)
         t = np.asarray(self.traj.t, dtype=np.float64)
         self.offsets_ns = np.round((t - t[0]) * 1e9).astype(np.int64)
