@@ -147,3 +147,53 @@ def test_render_rates_ages_and_staleness() -> None:
     assert '50.' in row and '\x1b[31m' in row  # agv2's torque is stale: red
     # with no colour there is no escape sequence at all
     assert '\x1b' not in '\n'.join(render(state, now, colour=False))
+
+
+@pytest.mark.system
+def test_plain_prints_a_snapshot_per_refresh(procs: Procs) -> None:
+    import signal
+    import time
+
+    mon = procs.python('agvpm_bringup.tools.monitor', '--plain', '--rate', '4')
+    time.sleep(3.0)
+    mon.send_signal(signal.SIGINT)
+    text, _ = mon.communicate(timeout=30)
+    assert mon.returncode == 0
+    # about 4 per second once running (start-up takes part of the 3 s)
+    assert 4 <= text.count('agvpm monitor ') <= 13, text.count('agvpm monitor ')
+    assert '\x1b' not in text
+
+
+@pytest.mark.system
+def test_redraws_in_place_on_a_terminal(procs: Procs) -> None:
+    import os
+    import pty
+    import select
+    import signal
+    import time
+
+    master, slave = pty.openpty()
+    try:
+        mon = procs.python('agvpm_bringup.tools.monitor', '--rate', '5', stdout=slave,
+                           stderr=slave)
+        os.close(slave)
+        buf = b''
+        deadline = time.monotonic() + 20.0
+        while buf.count(b'\x1b[H') < 3:
+            assert time.monotonic() < deadline, buf[-2000:]
+            if select.select([master], [], [], 0.2)[0]:
+                buf += os.read(master, 65536)
+        mon.send_signal(signal.SIGINT)
+        end = time.monotonic() + 10.0
+        while mon.poll() is None and time.monotonic() < end:
+            if select.select([master], [], [], 0.1)[0]:
+                try:
+                    buf += os.read(master, 65536)
+                except OSError:
+                    break
+        assert mon.wait(timeout=10) == 0
+    finally:
+        os.close(master)
+    assert buf.startswith(b'\x1b[?25l\x1b[2J\x1b[H')  # hide the cursor, clear, home
+    assert b'\x1b[?25h' in buf  # cursor shown again at the end
+    assert b'agvpm monitor' in buf and b'\x1b[K' in buf
