@@ -51,3 +51,75 @@ class Procs:
                 except ProcessLookupError:
                     pass
                 proc.wait()
+
+
+class RosProbe:
+    """A node in the test process that records messages of given topics (spun in a thread).
+
+    ``probe.messages[topic]`` is the list of (receive time [s], message) in arrival order.
+    """
+
+    def __init__(self, topics: dict[str, type], name: str = 'agvpm_test_probe') -> None:
+        import threading
+
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.messages: dict[str, list[tuple[float, object]]] = {t: [] for t in topics}
+        self.lock = threading.Lock()
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        for topic, cls in topics.items():
+            self.node.create_subscription(cls, topic, self._cb(topic), qos)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.running = True
+        self.thread.start()
+
+    def _cb(self, topic: str):  # type: ignore[no-untyped-def]
+        def on_msg(msg: object) -> None:
+            with self.lock:
+                self.messages[topic].append((time.monotonic(), msg))
+        return on_msg
+
+    def _spin(self) -> None:
+        while self.running:
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001 -- context shut down while spinning
+                if not self.running:
+                    return
+                raise
+
+    def count(self, topic: str) -> int:
+        with self.lock:
+            return len(self.messages[topic])
+
+    def get(self, topic: str) -> list[object]:
+        with self.lock:
+            return [m for _, m in self.messages[topic]]
+
+    def wait_for(self, predicate, timeout: float) -> bool:  # type: ignore[no-untyped-def]
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            time.sleep(0.05)
+        return bool(predicate())
+
+    def close(self) -> None:
+        import rclpy
+        self.running = False
+        self.thread.join(timeout=2.0)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def stamp_ns(stamp: object) -> int:
+    """builtin_interfaces/Time -> ns."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)  # type: ignore[attr-defined]

@@ -1,0 +1,164 @@
+"""Messages to arrays and back, for the agvpm_bringup nodes (the only place that knows both).
+
+Every function here is a plain field copy: no physics. Frames and units are those of the
+message definitions in agvpm_msgs (world frame, SI units, quaternions (x, y, z, w)).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, PoseStamped, Quaternion, Vector3
+from numpy.typing import NDArray
+from std_msgs.msg import Header
+
+from agvpm_bringup.governor import PlatformMotion
+from agvpm_kinematics.rotation import matrix_to_quat, quat_to_matrix
+from agvpm_msgs.msg import AgvSetpoint, AgvTorque, LegLoad, PlatformCommand
+
+FloatArray = NDArray[np.float64]
+
+
+def stamp_to_ns(stamp: Time) -> int:
+    """``builtin_interfaces/Time`` -> integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_stamp(ns: int) -> Time:
+    """Integer nanoseconds -> ``builtin_interfaces/Time``."""
+    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
+
+
+def vec(v: Vector3 | Point) -> FloatArray:
+    """``Vector3``/``Point`` -> array (3,)."""
+    return np.array([v.x, v.y, v.z], dtype=np.float64)
+
+
+def quat(q: Quaternion) -> FloatArray:
+    """``Quaternion`` -> array (4,) in (x, y, z, w) order."""
+    return np.array([q.x, q.y, q.z, q.w], dtype=np.float64)
+
+
+def to_vector3(a: FloatArray) -> Vector3:
+    """Array (3,) -> ``Vector3``."""
+    return Vector3(x=float(a[0]), y=float(a[1]), z=float(a[2]))
+
+
+def to_point(a: FloatArray) -> Point:
+    """Array (3,) -> ``Point``."""
+    return Point(x=float(a[0]), y=float(a[1]), z=float(a[2]))
+
+
+def to_quaternion(q: FloatArray) -> Quaternion:
+    """Array (4,) (x, y, z, w) -> ``Quaternion``."""
+    return Quaternion(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
+
+
+def command_arrays(msg: PlatformCommand) -> tuple[int, FloatArray, FloatArray, FloatArray]:
+    """The raw content of a command, before validation.
+
+    Returns
+    -------
+    stamp_ns : int
+        header.stamp [ns].
+    q : ndarray (3,)
+        Position, world [m].
+    quat : ndarray (4,)
+        Orientation (x, y, z, w), not normalised.
+    vectors : ndarray (6, 3)
+        q_dot, omega, q_ddot, omega_dot, q_dddot, omega_ddot (the last two zero unless
+        ``has_jerk``), world.
+    """
+    vectors = np.array([vec(msg.twist.linear), vec(msg.twist.angular),
+                        vec(msg.accel.linear), vec(msg.accel.angular),
+                        vec(msg.jerk), vec(msg.angular_jerk)])
+    return stamp_to_ns(msg.header.stamp), vec(msg.pose.position), quat(msg.pose.orientation), \
+        vectors
+
+
+def command_motion(msg: PlatformCommand, quat_unit: FloatArray) -> PlatformMotion:
+    """A validated command as a :class:`PlatformMotion` (time in seconds of its stamp)."""
+    stamp_ns, q, _, v = command_arrays(msg)
+    return PlatformMotion(
+        t=stamp_ns * 1e-9, q=q, R=quat_to_matrix(quat_unit), v=v[0], w=v[1], a=v[2],
+        alpha=v[3], jerk=v[4] if msg.has_jerk else None,
+        angular_jerk=v[5] if msg.has_jerk else None)
+
+
+def motion_command(m: PlatformMotion, stamp_ns: int) -> PlatformCommand:
+    """A :class:`PlatformMotion` as a ``PlatformCommand`` stamped ``stamp_ns``."""
+    msg = PlatformCommand()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.header.frame_id = 'world'
+    msg.pose.position = to_point(m.q)
+    msg.pose.orientation = to_quaternion(matrix_to_quat(m.R))
+    msg.twist.linear, msg.twist.angular = to_vector3(m.v), to_vector3(m.w)
+    msg.accel.linear, msg.accel.angular = to_vector3(m.a), to_vector3(m.alpha)
+    if m.jerk is not None and m.angular_jerk is not None:
+        msg.has_jerk = True
+        msg.jerk, msg.angular_jerk = to_vector3(m.jerk), to_vector3(m.angular_jerk)
+    return msg
+
+
+def pose_stamped(stamp: Time, q: FloatArray, R: FloatArray) -> PoseStamped:
+    """Platform pose as ``PoseStamped`` in frame ``world``."""
+    msg = PoseStamped()
+    msg.header.stamp = stamp
+    msg.header.frame_id = 'world'
+    msg.pose.position = to_point(q)
+    msg.pose.orientation = to_quaternion(matrix_to_quat(R))
+    return msg
+
+
+def setpoint_messages(stamp: Time, mode: int, b: FloatArray, b_dot: FloatArray,
+                      b_ddot: FloatArray, steer_angle: FloatArray, steer_rate: FloatArray,
+                      steer_acceleration: FloatArray, drive_rate: FloatArray,
+                      drive_acceleration: FloatArray) -> list[AgvSetpoint]:
+    """Three ``AgvSetpoint`` from per-AGV arrays (b*: (3, 3) world; the rest (3,))."""
+    out = []
+    for i in range(3):
+        msg = AgvSetpoint()
+        msg.header.stamp = stamp
+        msg.header.frame_id = 'world'
+        msg.agv = i + 1
+        msg.mode = mode
+        msg.position = to_point(b[i])
+        msg.velocity = to_vector3(b_dot[i])
+        msg.acceleration = to_vector3(b_ddot[i])
+        msg.steer_angle = float(steer_angle[i])
+        msg.steer_rate = float(steer_rate[i])
+        msg.steer_acceleration = float(steer_acceleration[i])
+        msg.drive_rate = float(drive_rate[i])
+        msg.drive_acceleration = float(drive_acceleration[i])
+        out.append(msg)
+    return out
+
+
+def torque_messages(stamp: Time, drive_torque: FloatArray,
+                    steer_torque: FloatArray) -> list[AgvTorque]:
+    """Three ``AgvTorque`` from per-AGV arrays (3,) [N m]."""
+    return [AgvTorque(header=_header(stamp), agv=i + 1, drive_torque=float(drive_torque[i]),
+                      steer_torque=float(steer_torque[i])) for i in range(3)]
+
+
+def leg_load_messages(stamp: Time, force: FloatArray, moment: FloatArray,
+                      normal_force: FloatArray, mu: FloatArray, leg_angle: FloatArray,
+                      elevation: FloatArray) -> list[LegLoad]:
+    """Three ``LegLoad`` from per-AGV arrays (force, moment (3, 3) world; the rest (3,))."""
+    out = []
+    for i in range(3):
+        msg = LegLoad()
+        msg.header = _header(stamp)
+        msg.agv = i + 1
+        msg.force = to_vector3(force[i])
+        msg.moment = to_vector3(moment[i])
+        msg.normal_force = float(normal_force[i])
+        msg.friction_required = float(mu[i])
+        msg.leg_angle = float(leg_angle[i])
+        msg.leg_elevation = float(elevation[i])
+        out.append(msg)
+    return out
+
+
+def _header(stamp: Time) -> Header:
+    return Header(stamp=stamp, frame_id='world')

@@ -1,0 +1,115 @@
+"""Platform observer: closes the loop from the AGVs' odometry back to the platform pose.
+
+Subscribes ``/agv<i>/odom`` (the realised AGV positions b_i) and ``/platform/command``; runs
+the library's forward kinematics (Newton iteration from the last solution) on the three
+latest odometries and publishes ``/platform/realized`` (``geometry_msgs/PoseStamped``) and
+``/platform/tracking_error`` (``agvpm_msgs/TrackingError``: realised minus commanded, the
+command taken at the odometry time by interpolating the stamped command stream). A user sees
+here whether the AGVs really carry the platform where it was commanded.
+"""
+
+from __future__ import annotations
+
+import bisect
+import sys
+from collections import deque
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from agvpm_agv.nodes.common import run_node
+from agvpm_bringup import conversions as conv
+from agvpm_bringup.nodes.params import declare_suite_parameters, parameter
+from agvpm_kinematics import forward_kinematics
+from agvpm_kinematics.rotation import matrix_to_rotvec, normalize_quat, quat_to_matrix, \
+    rotvec_to_matrix
+from agvpm_msgs.msg import PlatformCommand, TrackingError
+
+
+class Observer(Node):
+    """See the module docstring."""
+
+    def __init__(self) -> None:
+        super().__init__('platform_observer',
+                         automatically_declare_parameters_from_overrides=True)
+        self.config = declare_suite_parameters(self)
+        self.mech = self.config.chain.mechanism
+        self.rate = float(parameter(self, 'observer_rate_hz', 50.0,
+                                    'rate of /platform/realized [Hz]'))
+        if not self.rate > 0:
+            raise ValueError('observer_rate_hz must be > 0')
+        self.odom: list[tuple[int, np.ndarray] | None] = [None, None, None]
+        self.commands: deque[tuple[int, np.ndarray, np.ndarray]] = deque(maxlen=2000)
+        self.q_guess: np.ndarray | None = None
+        self.R_guess: np.ndarray | None = None
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        for i in range(3):
+            self.create_subscription(Odometry, f'/agv{i + 1}/odom',
+                                     lambda msg, k=i: self.on_odom(k, msg), qos)
+        self.create_subscription(PlatformCommand, '/platform/command', self.on_command, qos)
+        self.realized_pub = self.create_publisher(PoseStamped, '/platform/realized', qos)
+        self.error_pub = self.create_publisher(TrackingError, '/platform/tracking_error', qos)
+        self.create_timer(1.0 / self.rate, self.on_timer)
+
+    def on_odom(self, k: int, msg: Odometry) -> None:
+        self.odom[k] = (conv.stamp_to_ns(msg.header.stamp), conv.vec(msg.pose.pose.position))
+
+    def on_command(self, msg: PlatformCommand) -> None:
+        stamp_ns, q, quat, _ = conv.command_arrays(msg)
+        if not (np.isfinite(q).all() and np.isfinite(quat).all()) or np.linalg.norm(quat) < 0.5:
+            return
+        if self.commands and stamp_ns <= self.commands[-1][0]:
+            return
+        R = quat_to_matrix(normalize_quat(quat))
+        self.commands.append((stamp_ns, q, R))
+        if self.q_guess is None:
+            self.q_guess, self.R_guess = q, R
+
+    def _command_at(self, t_ns: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """The command interpolated at t_ns (None outside the buffered stream)."""
+        if not self.commands:
+            return None
+        stamps = [c[0] for c in self.commands]
+        j = bisect.bisect_left(stamps, t_ns)
+        if j == 0:
+            return None if t_ns < stamps[0] else self.commands[0][1:]
+        if j == len(stamps):
+            return self.commands[-1][1:] if t_ns - stamps[-1] < 1e9 else None
+        (t0, q0, R0), (t1, q1, R1) = self.commands[j - 1], self.commands[j]
+        s = (t_ns - t0) / (t1 - t0)
+        return q0 + s * (q1 - q0), rotvec_to_matrix(s * matrix_to_rotvec(R1 @ R0.T)) @ R0
+
+    def on_timer(self) -> None:
+        if any(o is None for o in self.odom) or self.q_guess is None:
+            return
+        stamp_ns = min(o[0] for o in self.odom)  # type: ignore[index]
+        b = np.array([o[1] for o in self.odom])  # type: ignore[index]
+        fk = forward_kinematics(self.mech, b, self.q_guess, self.R_guess)
+        converged = bool(np.all(fk.converged))
+        err = TrackingError()
+        err.header.stamp = conv.ns_to_stamp(stamp_ns)
+        err.header.frame_id = 'world'
+        err.converged = converged
+        if converged:
+            q, R = np.asarray(fk.q), np.asarray(fk.R)
+            self.q_guess, self.R_guess = q, R
+            self.realized_pub.publish(conv.pose_stamped(err.header.stamp, q, R))
+            ref = self._command_at(stamp_ns)
+            if ref is not None:
+                dq = q - ref[0]
+                dr = matrix_to_rotvec(R @ ref[1].T)
+                err.position_error, err.rotation_error = conv.to_vector3(dq), conv.to_vector3(dr)
+                err.position_error_norm = float(np.linalg.norm(dq))
+                err.rotation_error_norm = float(np.linalg.norm(dr))
+        self.error_pub.publish(err)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(Observer, 'platform_observer', args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
