@@ -316,9 +316,9 @@ class ManeuverPublisher(Node):
             lateness.append((time.monotonic_ns() - due) * 1e-9)
             if not rclpy.ok():
                 return 0
+        span = (time.monotonic_ns() - t0_mono) * 1e-9
         if not self.pub.wait_for_all_acked(Duration(seconds=2.0)):
             log.warning('not every subscriber acknowledged every command within 2 s')
-        span = (time.monotonic_ns() - t0_mono) * 1e-9
         late = sorted(lateness)
         log.info(f'published {len(msgs)} commands in {span:.3f} s; lateness median '
                  f'{statistics.median(late) * 1e3:.3f} ms, p99 '
