@@ -43,6 +43,9 @@ try:  # from before 'ready': a SIGINT after it is always caught
         time.sleep(arg)
         print(f'exiting {name}', flush=True)
         sys.exit(int(sys.argv[4]) if len(sys.argv) > 4 else (3 if mode == 'crash' else 0))
+    if mode == 'env':
+        for key in ('ROS_DOMAIN_ID', 'PYTHONUNBUFFERED', 'AGVPM_LAUNCH_TEST', 'EXTRA'):
+            print(f'env {key}={os.environ.get(key)}', flush=True)
     if mode == 'segv':
         time.sleep(arg)
         os.kill(os.getpid(), signal.SIGSEGV)
@@ -296,6 +299,40 @@ def test_colour_prefixes_on_a_terminal(procs: Procs, tmp_path: pathlib.Path,
     colour_a = re.search(r'\x1b\[([\d;]+)m\[a\]', text).group(1)  # type: ignore[union-attr]
     colour_b = re.search(r'\x1b\[([\d;]+)m\[b\]', text).group(1)  # type: ignore[union-attr]
     assert colour_a != colour_b
+
+
+def test_children_get_the_environment(procs: Procs, tmp_path: pathlib.Path,
+                                      reaper: Callable) -> None:
+    env = {**os.environ, 'AGVPM_LAUNCH_TEST': 'inherited'}
+    launch = Launch(procs, tmp_path, [standin('e', 'env'), {**standin('f', 'env'),
+                                                           'env': {'EXTRA': 'x1'}}],
+                    '--domain-id', '57', env=env)
+    launch.wait_for(r'^\[f\] +env EXTRA=x1$')
+    launch.wait_for(r'^\[e\] +env EXTRA=None$')
+    for name in ('e', 'f'):
+        launch.wait_for(rf'^\[{name}\] +env ROS_DOMAIN_ID=57$')
+        launch.wait_for(rf'^\[{name}\] +env PYTHONUNBUFFERED=1$')
+        launch.wait_for(rf'^\[{name}\] +env AGVPM_LAUNCH_TEST=inherited$')
+    reaper(descendants(launch.proc.pid))
+    os.kill(launch.proc.pid, signal.SIGINT)
+    assert launch.finish() == 0
+
+
+def test_stops_a_real_ros_node(procs: Procs, tmp_path: pathlib.Path,
+                               reaper: Callable) -> None:
+    table = [{'name': 'echo', 'cmd': ['{python}', '-m', 'agvpm_bringup.tools.echo', '/x',
+                                      '--type', 'std_msgs/msg/String']}]
+    launch = Launch(procs, tmp_path, table)
+    launch.wait_for(r'started echo')
+    children = descendants(launch.proc.pid)
+    reaper(children)
+    time.sleep(3.0)  # let rclpy come up (and install its signal handlers)
+    t0 = time.monotonic()
+    os.kill(launch.proc.pid, signal.SIGINT)
+    assert launch.finish() == 0
+    assert time.monotonic() - t0 < 3.0
+    launch.wait_for(r'^\[launch\] +echo stopped \(code 0\)$')
+    assert_gone(children)
 
 
 # The built-in table (no processes started) -----------------------------------------------
