@@ -19,6 +19,7 @@ All parameters come from one :class:`ChainConfig`, loaded once from one ROS para
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -278,26 +279,60 @@ def _flags(config: ChainConfig, ik: PlatformIK, forces: LegForces, motion: AgvMo
     r = config.agv.wheel_radius
     b_dot = ik.b_dot
     assert b_dot is not None
-    speed = np.sqrt(b_dot[..., 0] * b_dot[..., 0] + b_dot[..., 1] * b_dot[..., 1])
+    if np.ndim(forces.condition) == 0:
+        return _flags_single(config, ik, forces, motion, torques)
+    speed2 = b_dot[..., 0] * b_dot[..., 0] + b_dot[..., 1] * b_dot[..., 1]
     per_leg = {
         'unreachable': ~np.asarray(ik.reachable),
         'lift_off': forces.lift_off,
         'friction_exceeded': forces.friction_exceeded,
-        'speed_exceeded': speed > lim.max_speed,
-        'acceleration_exceeded': np.abs(motion.drive_acceleration) * r > lim.max_acceleration,
+        'speed_exceeded': speed2 > lim.max_speed * lim.max_speed,
+        'acceleration_exceeded': np.abs(motion.drive_acceleration) > lim.max_acceleration / r,
         'steer_rate_exceeded': np.abs(motion.steer_rate) > lim.max_steer_rate,
         'steer_acceleration_exceeded':
             np.abs(motion.steer_acceleration) > lim.max_steer_acceleration,
         'drive_torque_exceeded': np.abs(torques.drive_torque) > lim.max_drive_torque,
         'steer_torque_exceeded': np.abs(torques.steer_torque) > lim.max_steer_torque,
     }
-    bad = np.zeros(np.shape(forces.condition) + (3,), dtype=bool)
+    bad = ~(np.isfinite(torques.drive_torque) & np.isfinite(torques.steer_torque)
+            & np.isfinite(motion.steer_angle))
     for value in per_leg.values():
         bad |= value
-    finite = (np.isfinite(torques.drive_torque) & np.isfinite(torques.steer_torque)
-              & np.isfinite(motion.steer_angle))
-    ok = ~np.any(bad | ~finite, axis=-1) & ~forces.ill_conditioned & forces.valid
+    ok = ~np.any(bad, axis=-1) & ~forces.ill_conditioned & forces.valid
     return ChainFlags(ill_conditioned=forces.ill_conditioned, ok=ok, **per_leg)
+
+
+def _flags_single(config: ChainConfig, ik: PlatformIK, forces: LegForces, motion: AgvMotion,
+                  torques: AgvTorques) -> ChainFlags:
+    """:func:`_flags` for one sample, on Python floats (numpy's per-call cost dominates)."""
+    lim = config.agv_limits
+    assert ik.b_dot is not None
+    b_dot = ik.b_dot.tolist()
+    drive_acc = motion.drive_acceleration.tolist()
+    steer_rate = motion.steer_rate.tolist()
+    steer_acc = motion.steer_acceleration.tolist()
+    drive = torques.drive_torque.tolist()
+    steer = torques.steer_torque.tolist()
+    heading = motion.steer_angle.tolist()
+    max_acc = lim.max_acceleration / config.agv.wheel_radius
+    per_leg = {
+        'unreachable': [not v for v in ik.reachable.tolist()],
+        'lift_off': forces.lift_off.tolist(),
+        'friction_exceeded': forces.friction_exceeded.tolist(),
+        'speed_exceeded': [v[0] * v[0] + v[1] * v[1] > lim.max_speed * lim.max_speed
+                           for v in b_dot],
+        'acceleration_exceeded': [abs(v) > max_acc for v in drive_acc],
+        'steer_rate_exceeded': [abs(v) > lim.max_steer_rate for v in steer_rate],
+        'steer_acceleration_exceeded': [abs(v) > lim.max_steer_acceleration
+                                        for v in steer_acc],
+        'drive_torque_exceeded': [abs(v) > lim.max_drive_torque for v in drive],
+        'steer_torque_exceeded': [abs(v) > lim.max_steer_torque for v in steer],
+    }
+    finite = all(math.isfinite(v) for v in drive + steer + heading)
+    ok = (finite and not any(any(v) for v in per_leg.values())
+          and not bool(forces.ill_conditioned) and bool(forces.valid))
+    return ChainFlags(ill_conditioned=forces.ill_conditioned, ok=np.array(ok),
+                      **{k: np.array(v) for k, v in per_leg.items()})
 
 
 def _rates(traj: TrajectoryLike) -> tuple[FloatArray | None, FloatArray | None]:

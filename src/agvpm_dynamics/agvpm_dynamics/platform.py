@@ -219,9 +219,9 @@ def _sqrt_float(x: float) -> float:
     return math.sqrt(x) if x >= 0.0 else math.nan
 
 
-def _recip_array(x: NDArray[np.float64]) -> NDArray[np.float64]:
-    with np.errstate(divide='ignore', invalid='ignore'):
-        return 1.0 / x
+def _recip_plain(x: Any) -> Any:
+    # Arrays only, inside np.errstate(divide='ignore', invalid='ignore'): 1 / 0 -> inf.
+    return 1.0 / x
 
 
 def _wrench_core(mass: float, gravity: Vec, inertia: tuple[float, ...], R: tuple[Any, ...],
@@ -457,55 +457,53 @@ def platform_inverse_dynamics(
     gravity = tuple(params.gravity.tolist())
     inertia = tuple(params.inertia.ravel().tolist())
     force: FloatArray = np.empty((n, 3, 3))
+    force_on_agv: FloatArray = np.empty((n, 3, 3))
     moment: FloatArray = np.empty((n, 3, 3))
     axial: FloatArray = np.empty((n, 3))
     transverse: FloatArray = np.empty((n, 3))
+    normal: FloatArray = np.empty((n, 3))
+    mu: FloatArray = np.empty((n, 3))
     condition: FloatArray = np.empty(n)
-    for start in range(0, n, _CHUNK):
-        c = slice(start, min(start + _CHUNK, n))
-        p_c, r_c, x_c, y_c = (_vecs_of(a[c]) for a in (p_abs, r, x_leg, y_leg))
-        wrench = _wrench_core(params.mass, gravity, inertia,
-                              tuple(np.ascontiguousarray(R_[c].T)),
-                              _vec_of(omega_[c]), _vec_of(omega_dot_[c]),
-                              _vec_of(q_ddot_[c]))
-        f, cond_c = _legs_core(_leg_inputs(ball_top, p_c, r_c), y_c, *wrench, l2,
-                               _recip_array, np.sqrt)
-        condition[c] = cond_c
-        for i in range(3):
-            mom = _cross(f[i], r_c[i])  # -r x f
-            with np.errstate(divide='ignore', invalid='ignore'):
-                axial[c, i] = _dot(f[i], r_c[i]) / np.sqrt(_dot(r_c[i], r_c[i]))
-            transverse[c, i] = _dot(f[i], x_c[i])
-            for k in range(3):
-                force[c, i, k] = f[i][k]
-                moment[c, i, k] = mom[k]
-    condition[~np.isfinite(condition)] = _INF
-    force = force.reshape(batch + (3, 3))
-    moment = moment.reshape(batch + (3, 3))
-    axial = axial.reshape(batch + (3,))
-    transverse = transverse.reshape(batch + (3,))
-    condition = condition.reshape(batch)
-
-    zeros = np.zeros(force.shape)
-    moment_on_agv, moment_on_platform = (moment, zeros) if ball_top else (zeros, moment)
-    normal = force[..., 2].copy()
-    lift_off = normal <= 0.0
     with np.errstate(divide='ignore', invalid='ignore'):
-        mu = np.sqrt(force[..., 0] * force[..., 0] + force[..., 1] * force[..., 1]) / normal
+        for start in range(0, n, _CHUNK):
+            c = slice(start, min(start + _CHUNK, n))
+            p_c, r_c, x_c, y_c = (_vecs_of(a[c]) for a in (p_abs, r, x_leg, y_leg))
+            wrench = _wrench_core(params.mass, gravity, inertia,
+                                  tuple(np.ascontiguousarray(R_[c].T)),
+                                  _vec_of(omega_[c]), _vec_of(omega_dot_[c]),
+                                  _vec_of(q_ddot_[c]))
+            f, condition[c] = _legs_core(_leg_inputs(ball_top, p_c, r_c), y_c, *wrench, l2,
+                                         _recip_plain, np.sqrt)
+            for i in range(3):
+                fi, ri = f[i], r_c[i]
+                mom = _cross(fi, ri)  # -r x f
+                axial[c, i] = _dot(fi, ri) / np.sqrt(_dot(ri, ri))
+                transverse[c, i] = _dot(fi, x_c[i])
+                normal[c, i] = fi[2]
+                mu[c, i] = np.sqrt(fi[0] * fi[0] + fi[1] * fi[1]) / fi[2]
+                for k in range(3):
+                    force[c, i, k] = fi[k]
+                    np.negative(fi[k], out=force_on_agv[c, i, k])
+                    moment[c, i, k] = mom[k]
+    condition[~np.isfinite(condition)] = _INF
+    lift_off = normal <= 0.0
     mu[lift_off] = _INF
     finite = np.isfinite(axial) & np.isfinite(transverse)
+    zeros = np.zeros((n, 3, 3))
+    moment_on_agv, moment_on_platform = (moment, zeros) if ball_top else (zeros, moment)
+    vec_shape, leg_shape = batch + (3, 3), batch + (3,)
     return LegForces(
-        force_on_agv=-force,
-        moment_on_agv=moment_on_agv,
-        force_on_platform=force,
-        moment_on_platform=moment_on_platform,
-        axial_force=axial,
-        transverse_force=transverse,
-        normal_force=normal,
-        mu=mu,
-        condition=condition,
-        ill_conditioned=~(condition <= limits.max_condition),
-        lift_off=lift_off,
-        friction_exceeded=mu > limits.max_mu,
-        valid=np.isfinite(condition) & np.all(finite, axis=-1),
+        force_on_agv=force_on_agv.reshape(vec_shape),
+        moment_on_agv=moment_on_agv.reshape(vec_shape),
+        force_on_platform=force.reshape(vec_shape),
+        moment_on_platform=moment_on_platform.reshape(vec_shape),
+        axial_force=axial.reshape(leg_shape),
+        transverse_force=transverse.reshape(leg_shape),
+        normal_force=normal.reshape(leg_shape),
+        mu=mu.reshape(leg_shape),
+        condition=condition.reshape(batch),
+        ill_conditioned=(~(condition <= limits.max_condition)).reshape(batch),
+        lift_off=lift_off.reshape(leg_shape),
+        friction_exceeded=(mu > limits.max_mu).reshape(leg_shape),
+        valid=(np.isfinite(condition) & np.all(finite, axis=-1)).reshape(batch),
     )

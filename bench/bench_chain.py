@@ -1,0 +1,120 @@
+"""Benchmark of the full inverse chain (agvpm_dynamics.chain), batched and streaming.
+
+Batched: ``solve_trajectory`` on 100,000 samples of paper maneuver 1 (platform IK at position,
+velocity, acceleration and jerk level, platform inverse dynamics, AGV IK, AGV inverse
+dynamics, flags), and each stage alone. Streaming: ``ChainStepper.step`` one sample at a time
+(the controller's path), median and 99th percentile, and each stage alone.
+
+Targets: >= 1e6 samples/s batched, < 100 us per single sample.
+
+Usage: python bench/bench_chain.py [--samples N] [--repeats K] [--layout ball_top|ball_bottom]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from agvpm_agv import SteerTracker, agv_ik, agv_inverse_dynamics, first_motion_heading
+from agvpm_dynamics import platform_inverse_dynamics
+from agvpm_dynamics.chain import ChainConfig, ChainStepper, solve_trajectory
+from agvpm_kinematics import Mechanism, paper_maneuver_1, platform_ik
+
+
+def _best(fn, repeats: int) -> float:
+    fn()  # warm up (allocations, caches)
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--samples', type=int, default=100_000)
+    parser.add_argument('--repeats', type=int, default=7)
+    parser.add_argument('--steps', type=int, default=4000, help='single-sample calls')
+    parser.add_argument('--layout', default='ball_bottom', choices=('ball_top', 'ball_bottom'))
+    args = parser.parse_args()
+
+    config = ChainConfig(mechanism=Mechanism.default(args.layout))
+    mech = config.mechanism
+    duration = 4.0
+    traj = paper_maneuver_1(mech, rate_hz=(args.samples - 1) / duration, duration=duration)
+    n = len(traj.t)
+
+    # ---- batched
+    total = _best(lambda: solve_trajectory(config, traj), args.repeats)
+    ik = platform_ik(mech, traj.q, traj.R, traj.q_dot, traj.omega, traj.q_ddot,
+                     traj.omega_dot, traj.q_dddot, traj.omega_ddot)
+    forces = platform_inverse_dynamics(mech, config.platform, ik, traj.R, traj.omega,
+                                       traj.omega_dot, traj.q_ddot, config.limits)
+    motion = agv_ik(config.agv, ik.b_dot, ik.b_ddot, ik.b_dddot, time_axis=True)
+    stages = {
+        'platform IK (4 levels)': lambda: platform_ik(
+            mech, traj.q, traj.R, traj.q_dot, traj.omega, traj.q_ddot, traj.omega_dot,
+            traj.q_dddot, traj.omega_ddot),
+        'platform inverse dynamics': lambda: platform_inverse_dynamics(
+            mech, config.platform, ik, traj.R, traj.omega, traj.omega_dot, traj.q_ddot,
+            config.limits),
+        'AGV IK': lambda: agv_ik(config.agv, ik.b_dot, ik.b_ddot, ik.b_dddot, time_axis=True),
+        'AGV inverse dynamics': lambda: agv_inverse_dynamics(config.agv, motion, ik.b_ddot,
+                                                             forces.force_on_agv),
+    }
+    print(f'batched, {n} samples, layout {args.layout} (best of {args.repeats}):')
+    print(f'  full chain          {total * 1e3:8.1f} ms  {n / total:12,.0f} samples/s'
+          f'  (target >= 1,000,000: {"met" if n / total >= 1e6 else "NOT met"})')
+    for name, fn in stages.items():
+        t = _best(fn, args.repeats)
+        print(f'  {name:26s}{t * 1e3:8.1f} ms  {n / t:12,.0f} samples/s')
+
+    # ---- streaming
+    k = np.linspace(0, n - 1, args.steps).astype(int)
+    dt_k = traj.t[k]
+    heading = first_motion_heading(config.agv, ik.b_dot)
+    stepper = ChainStepper(config, initial_heading=heading)
+    samples = [(traj.q[i], traj.R[i], traj.q_dot[i], traj.omega[i], traj.q_ddot[i],
+                traj.omega_dot[i], traj.q_dddot[i], traj.omega_ddot[i]) for i in k]
+    times = []
+    for j, s in enumerate(samples):
+        start = time.perf_counter()
+        stepper.step(dt_k[j], *s)
+        times.append(time.perf_counter() - start)
+    times = times[10:]
+    median = statistics.median(times)
+    p99 = float(np.percentile(times, 99))
+    print(f'single sample, ChainStepper.step ({len(times)} calls):')
+    print(f'  full chain          median {median * 1e6:7.1f} us  p99 {p99 * 1e6:7.1f} us'
+          f'  (target < 100 us: {"met" if median < 100e-6 else "NOT met"})')
+
+    one = samples[len(samples) // 2]
+    ik1 = platform_ik(mech, *one[:6], one[6], one[7])
+    f1 = platform_inverse_dynamics(mech, config.platform, ik1, one[1], one[3], one[5], one[4],
+                                   config.limits)
+    tracker = SteerTracker(config.agv, initial_heading=heading)
+    m1 = tracker.update(ik1.b_dot, ik1.b_ddot, ik1.b_dddot)
+    single = {
+        'platform IK (4 levels)': lambda: platform_ik(mech, *one[:6], one[6], one[7]),
+        'platform inverse dynamics': lambda: platform_inverse_dynamics(
+            mech, config.platform, ik1, one[1], one[3], one[5], one[4], config.limits),
+        'AGV IK (SteerTracker)': lambda: tracker.update(ik1.b_dot, ik1.b_ddot, ik1.b_dddot,
+                                                        dt=1e-3),
+        'AGV inverse dynamics': lambda: agv_inverse_dynamics(config.agv, m1, ik1.b_ddot,
+                                                             f1.force_on_agv),
+    }
+    for name, fn in single.items():
+        ts = []
+        for _ in range(2000):
+            start = time.perf_counter()
+            fn()
+            ts.append(time.perf_counter() - start)
+        print(f'  {name:26s}median {statistics.median(ts) * 1e6:7.1f} us')
+
+
+if __name__ == '__main__':
+    main()
