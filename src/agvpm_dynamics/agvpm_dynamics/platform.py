@@ -54,11 +54,14 @@ Where the paper is wrong or vague, and what is done here
   normal force ``-f_z`` of the force on the AGV (positive when the leg pushes down), and a
   sample with normal force <= 0 is flagged as lift-off with ``mu = inf``.
 * The claim of 4.1 that the two layouts behave identically under pure translation holds for
-  the kinematics (same ``b``, ``r``, joint axes) but not for the forces: the levers differ
-  (``p_abs`` vs ``b - q``), so whenever the transverse forces ``c_i`` are not zero the leg
-  forces differ. Under pure translation both layouts share the same axial/transverse basis,
-  and the difference of their moment equations is ``sum_i l_i c_i y_i``, which is zero only
-  when ``c = 0``, e.g. static symmetric poses. See ``test_pure_translation_layouts_differ``.
+  the kinematics (same ``b``, ``r``, joint axes) but not for the forces. Both layouts share
+  the force basis ``(z_i, x_i)``, but their moment equations differ by
+  ``sum_i r_i x f_i = sum_i l_i c_i y_i``: as soon as the platform accelerates, the legs
+  carry transverse forces ``c_i`` and the two layouts need different leg forces. In paper
+  maneuver 1 they differ by up to 1.6 N (43 % of the largest component; e.g. the vertical
+  load of a ball_bottom AGV swings between 1.0 and 3.8 N, ball_top's between 2.60 and 2.63 N),
+  and MuJoCo agrees with each layout's own result. At rest (``c = 0``) they coincide. See
+  ``test_pure_translation_same_kinematics_different_forces`` and ``test_mujoco.py``.
 
 Solution method (closed form, no matrix factorisation)
 ------------------------------------------------------
