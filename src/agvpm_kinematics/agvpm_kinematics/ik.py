@@ -106,7 +106,7 @@ _CHUNK = 4096
 _NAN = math.nan
 _VEC_NAMES = ('p', 'top', 'b', 'r', 'x', 'y', 'z', 'bd', 'bdd', 'bddd')
 _SCA_NAMES = ('gd', 'gdd', 'gddd')
-Vec = tuple[Any, Any, Any]
+Vec = tuple[Any, ...]   # three components: floats or broadcastable arrays
 
 
 @dataclass(frozen=True)
@@ -136,6 +136,13 @@ class PlatformIK:
         Leg angle rates [rad/s, rad/s^2, rad/s^3].
     reachable : ndarray of bool, shape S + (3,)
         False where the leg cannot be placed (see the module docstring); its values are NaN.
+
+    Notes
+    -----
+    For batches the arrays are views on component-major storage (``b[..., 0]`` is
+    contiguous), not C-contiguous ``S + (3, 3)`` blocks; use ``np.ascontiguousarray`` where
+    a C layout is needed. For ``ball_top`` batches ``x_leg`` is a read-only broadcast of
+    ``Mechanism.joint_axis`` (it does not depend on the pose).
     """
 
     p_abs: NDArray[np.float64]
@@ -189,7 +196,7 @@ def _core_ball_top(leg: tuple[Any, ...], q: Vec, R: tuple[Any, ...], qd: Vec | N
                    w: Vec | None, qdd: Vec | None, wd: Vec | None, tol2: float,
                    sqrt: Callable[[Any], Any], bad_of: Callable[[Any], Any]) -> dict[str, Any]:
     """Ball joints at the platform (paper 2.1): eqs. 1-4 and the rates derived above."""
-    l, inv_l, px, py, pz, sa, ca = leg
+    l_i, inv_l, px, py, pz, sa, ca = leg
     p = _platform_point(R, px, py, pz)
     top = (q[0] + p[0], q[1] + p[1], q[2] + p[2])
     c_ = top[2] * inv_l                   # sin(beta), eq. 4
@@ -198,10 +205,10 @@ def _core_ball_top(leg: tuple[Any, ...], q: Vec, R: tuple[Any, ...], qd: Vec | N
     bad = bad_of(ok)                      # 0 where reachable, NaN elsewhere
     sin_g = c_ + bad
     cos_g = sqrt(s2 + bad)                # > 0: leaning outward
-    lc = l * cos_g
-    rz = top[2] + bad                     # l sin(beta)
+    lc = l_i * cos_g
+    rz = top[2] + bad                     # l_i sin(beta)
     r = (lc * sa, lc * ca, rz)            # eq. 2
-    xr = (-rz * sa, -rz * ca, lc)         # x_leg x r = l (cos(b) n3 - sin(b) d)
+    xr = (-rz * sa, -rz * ca, lc)         # x_leg x r = l_i (cos(b) n3 - sin(b) d)
     res: dict[str, Any] = {
         'ok': ok, 'bad': bad, 'p': p, 'top': top, 'r': r, 'xr': xr,
         'b': (top[0] - r[0], top[1] - r[1], bad),
@@ -212,7 +219,7 @@ def _core_ball_top(leg: tuple[Any, ...], q: Vec, R: tuple[Any, ...], qd: Vec | N
     if qd is None or w is None:
         return res
     wp = _cross(w, p)
-    gd = (qd[2] + wp[2]) / lc             # top_dot_z = l cos(beta) beta_dot
+    gd = (qd[2] + wp[2]) / lc             # top_dot_z = l_i cos(beta) beta_dot
     res['gd'] = gd
     res['bd'] = (qd[0] + wp[0] - gd * xr[0], qd[1] + wp[1] - gd * xr[1], bad)
     if qdd is None or wd is None:
@@ -232,7 +239,7 @@ def _core_ball_bottom(leg: tuple[Any, ...], q: Vec, R: tuple[Any, ...], qd: Vec 
                       sqrt: Callable[[Any], Any], bad_of: Callable[[Any], Any]
                       ) -> dict[str, Any]:
     """Ball joints on the AGVs (paper 2.2): eqs. 1, 14-16 and the rates derived above."""
-    l, inv_l, px, py, pz, sa, ca = leg
+    l_i, inv_l, px, py, pz, sa, ca = leg
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
     p = _platform_point(R, px, py, pz)
     d = (r00 * sa + r01 * ca, r10 * sa + r11 * ca, r20 * sa + r21 * ca)   # R d^p
@@ -249,12 +256,12 @@ def _core_ball_bottom(leg: tuple[Any, ...], q: Vec, R: tuple[Any, ...], qd: Vec 
     cos_g = (a_ * c_ + r22 * s_) * inv    # zeta = atan2(B, A) - acos(C / rho)
     sin_g = (r22 * c_ - a_ * s_) * inv
     sin_e = c_ + bad
-    z = (cos_g * d[0] + sin_g * r02, cos_g * d[1] + sin_g * r12, sin_e)   # r / l
+    z = (cos_g * d[0] + sin_g * r02, cos_g * d[1] + sin_g * r12, sin_e)   # r / l_i
     n = (cos_g * r02 - sin_g * d[0], cos_g * r12 - sin_g * d[1])          # -y_leg
     rz = top[2] + bad
-    r = (l * z[0], l * z[1], rz)
-    ls_ = l * s_
-    xr = (l * n[0], l * n[1], ls_)        # x_leg x r = l (cos u - sin d) = -l y_leg
+    r = (l_i * z[0], l_i * z[1], rz)
+    ls_ = l_i * s_
+    xr = (l_i * n[0], l_i * n[1], ls_)        # x_leg x r = l_i (cos u - sin d) = -l_i y_leg
     e = (p[0] - r[0], p[1] - r[1], -q[2])  # b - q (b_z = 0)
     res: dict[str, Any] = {
         'ok': ok, 'bad': bad, 'p': p, 'top': top, 'r': r, 'xr': xr,
@@ -280,26 +287,34 @@ def _core_ball_bottom(leg: tuple[Any, ...], q: Vec, R: tuple[Any, ...], qd: Vec 
     return res
 
 
+def _lin(*terms: tuple[Any, Vec]) -> Vec:
+    """Linear combination ``sum(c * v)`` of component vectors."""
+    return tuple(sum(c * v[k] for c, v in terms) for k in range(3))
+
+
 def _jerk(res: dict[str, Any], frame_turns: bool, w: Vec, wd: Vec, qddd: Vec,
           wdd: Vec) -> tuple[Any, Vec]:
-    """Jerk level for either layout, from the generic rigid-leg relations."""
+    """Jerk level for either layout, from the generic rigid-leg relations (module docstring).
+
+    ``omega_f`` (the leg-plane frame's rate) is ``omega`` for ball_bottom and zero for ball_top.
+    """
     p, r, x, xr = res['p'], res['r'], res['x'], res['xr']
     gd, gdd = res['gd'], res['gdd']
     zero = (0.0, 0.0, 0.0)
     wf, af, jf = (w, wd, wdd) if frame_turns else (zero, zero, zero)
     x_dot = _cross(wf, x)
-    x_ddot = tuple(a + b for a, b in zip(_cross(af, x), _cross(wf, x_dot)))
-    w_leg = tuple(a + gd * b for a, b in zip(wf, x))
-    a_leg = tuple(a + gdd * b + gd * c for a, b, c in zip(af, x, x_dot))
+    x_ddot = _lin((1.0, _cross(af, x)), (1.0, _cross(wf, x_dot)))
+    w_leg = _lin((1.0, wf), (gd, x))
+    a_leg = _lin((1.0, af), (gdd, x), (gd, x_dot))
     r_dot = _cross(w_leg, r)
-    r_ddot = tuple(a + b for a, b in zip(_cross(a_leg, r), _cross(w_leg, r_dot)))
-    j_known = tuple(a + 2.0 * gdd * b + gd * c for a, b, c in zip(jf, x_dot, x_ddot))
-    rest = tuple(a + 2.0 * b + c for a, b, c in
-                 zip(_cross(j_known, r), _cross(a_leg, r_dot), _cross(w_leg, r_ddot)))
+    r_ddot = _lin((1.0, _cross(a_leg, r)), (1.0, _cross(w_leg, r_dot)))
+    j_known = _lin((1.0, jf), (2.0 * gdd, x_dot), (gd, x_ddot))          # j_leg - gddd x
+    rest = _lin((1.0, _cross(j_known, r)), (2.0, _cross(a_leg, r_dot)),
+                (1.0, _cross(w_leg, r_ddot)))                           # r_dddot - gddd xr
     p_dot = _cross(w, p)
-    p_ddot = tuple(a + b for a, b in zip(_cross(wd, p), _cross(w, p_dot)))
-    m = tuple(a + b + 2.0 * c + d - e for a, b, c, d, e in
-              zip(qddd, _cross(wdd, p), _cross(wd, p_dot), _cross(w, p_ddot), rest))
+    p_ddot = _lin((1.0, _cross(wd, p)), (1.0, _cross(w, p_dot)))
+    m = _lin((1.0, qddd), (1.0, _cross(wdd, p)), (2.0, _cross(wd, p_dot)),
+             (1.0, _cross(w, p_ddot)), (-1.0, rest))                    # b_dddot + gddd xr
     gddd = m[2] / res['lS']
     return gddd, (m[0] - gddd * xr[0], m[1] - gddd * xr[1], res['bad'])
 
@@ -442,7 +457,7 @@ def _batched(mech: Mechanism, ball_top: bool, shape: tuple[int, ...], q: NDArray
               np.broadcast_to(R, shape + (3, 3)).reshape(n_total, 9)]
     inputs += [np.broadcast_to(a, shape + (3,)).reshape(n_total, 3) for a in rates]
     k_rows = 12 + 3 * len(rates)
-    chunk = min(_CHUNK, n_total)
+    chunk = max(1, min(_CHUNK, n_total))
     rows = np.empty((k_rows, chunk))      # per-sample inputs of one chunk, one row each
     table = mech._leg_table                                          # (3 legs, 7)
     leg: tuple[Any, ...] = tuple(table[:, k:k + 1] for k in range(7))

@@ -241,8 +241,8 @@ class Mechanism:
         circle_keys = {'attach_radius', 'attach_azimuth_deg', 'attach_height'} & set(params)
         if 'attach_platform' in params:
             if circle_keys:
-                raise ValueError('give either attach_platform or attach_radius/'
-                                 f'attach_azimuth_deg/attach_height, not both ({sorted(circle_keys)})')
+                raise ValueError('give either attach_platform or attach_radius/attach_azimuth_deg/'
+                                 f'attach_height, not both ({sorted(circle_keys)})')
             attach = np.asarray(params['attach_platform'], dtype=np.float64)
             if attach.shape == (9,):
                 attach = attach.reshape(3, 3)

@@ -194,6 +194,8 @@ def test_batch_equals_single_sample(mech):
                          *(a[:60].reshape(3, 20, 3) for a in rates))
     assert shaped.b_dddot.shape == (3, 20, 3, 3) and shaped.gamma.shape == (3, 20, 3)
     np.testing.assert_array_equal(shaped.b_ddot.reshape(60, 3, 3), batch.b_ddot[:60])
+    empty = platform_ik(mech, np.zeros((0, 3)), np.eye(3), np.zeros((0, 3)))
+    assert empty.b.shape == (0, 3, 3) and empty.b_dot.shape == (0, 3, 3)
     one_R = platform_ik(mech, q[:5], R[7])
     for i in range(5):
         np.testing.assert_array_equal(one_R.b[i], platform_ik(mech, q[i], R[7]).b)
