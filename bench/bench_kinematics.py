@@ -4,7 +4,7 @@ Batched: ``platform_ik`` on 100,000 samples of paper maneuver 1, then ``agv_ik``
 velocities and accelerations, alone and together. Single sample: the same calls on one pose
 (the controller's path), median over many calls.
 
-Targets: >= 2e6 samples/s batched (platform IK + AGV IK) and < 50 us per single sample.
+Targets: >= 2e6 samples/s batched and < 50 us per single sample.
 
 Usage: python bench/bench_kinematics.py [--samples N] [--repeats K] [--calls M]
 """
@@ -12,13 +12,16 @@ Usage: python bench/bench_kinematics.py [--samples N] [--repeats K] [--calls M]
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 from collections.abc import Callable
+from functools import partial
+from typing import Any
 
 import numpy as np
 
-from agvpm_kinematics import Mechanism, paper_maneuver_1, platform_ik
+from agvpm_kinematics import Mechanism, PlatformIK, Trajectory, paper_maneuver_1, platform_ik
 
 try:
     from agvpm_agv import AgvParams, agv_ik
@@ -28,7 +31,7 @@ else:
     AGV_IMPORT_ERROR = None
 
 
-def _times(fn: Callable[[], object], repeats: int) -> list[float]:
+def _batch_times(fn: Callable[[], object], repeats: int) -> list[float]:
     fn()  # warm up
     out = []
     for _ in range(repeats):
@@ -49,6 +52,20 @@ def _single_median(fn: Callable[[], object], calls: int) -> float:
     return statistics.median(out)
 
 
+def _ik(mech: Mechanism, traj: Trajectory, k: slice | int) -> PlatformIK:
+    return platform_ik(mech, traj.q[k], traj.R[k], traj.q_dot[k], traj.omega[k],
+                       traj.q_ddot[k], traj.omega_dot[k])
+
+
+def _agv(params: Any, ik: PlatformIK, dt: float, time_axis: bool) -> object:
+    return agv_ik(params, ik.b_dot, ik.b_ddot, dt=dt, time_axis=time_axis)
+
+
+def _both(mech: Mechanism, traj: Trajectory, k: slice | int, params: Any, dt: float,
+          time_axis: bool) -> object:
+    return _agv(params, _ik(mech, traj, k), dt, time_axis)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--samples', type=int, default=100_000)
@@ -56,74 +73,43 @@ def main() -> None:
     parser.add_argument('--calls', type=int, default=5000, help='single-sample calls')
     args = parser.parse_args()
 
-    duration = 4.0
+    load = os.getloadavg()[0] if hasattr(os, 'getloadavg') else float('nan')
+    print(f'numpy {np.__version__}, {os.cpu_count()} CPUs, load average {load:.2f}')
     if AGV_IMPORT_ERROR is not None:
         print(f'agvpm_agv not importable ({AGV_IMPORT_ERROR}): platform IK only')
+    duration = 4.0
     for layout in ('ball_top', 'ball_bottom'):
         mech = Mechanism.default(layout)
         traj = paper_maneuver_1(mech, rate_hz=(args.samples - 1) / duration, duration=duration)
         n = len(traj.t)
         dt = float(traj.t[1] - traj.t[0])
-
-        def ik_batch(mech: Mechanism = mech, traj=traj):  # type: ignore[no-untyped-def]
-            return platform_ik(mech, traj.q, traj.R, traj.q_dot, traj.omega, traj.q_ddot,
-                               traj.omega_dot)
-
-        stages: dict[str, Callable[[], object]] = {'platform IK (pos+vel+acc)': ik_batch}
+        everything = slice(None)
+        mid = n // 2
+        batched: dict[str, Callable[[], object]] = {
+            'platform IK (pos+vel+acc)': partial(_ik, mech, traj, everything)}
+        single: dict[str, Callable[[], object]] = {
+            'platform IK (pos+vel+acc)': partial(_ik, mech, traj, mid)}
         if AGV_IMPORT_ERROR is None:
             params = AgvParams()
-            ik = ik_batch()
-
-            def agv_batch(ik=ik, params=params, dt=dt):  # type: ignore[no-untyped-def]
-                return agv_ik(params, ik.b_dot, ik.b_ddot, dt=dt, time_axis=True)
-
-            def both_batch(ik_batch=ik_batch, params=params, dt=dt):  # type: ignore[no-untyped-def]
-                out = ik_batch()
-                return agv_ik(params, out.b_dot, out.b_ddot, dt=dt, time_axis=True)
-
-            stages['AGV IK'] = agv_batch
-            stages['platform IK + AGV IK'] = both_batch
-        print(f'\n{layout}: batched, {n} samples (best / median of {args.repeats})')
-        for name, fn in stages.items():
-            ts = _times(fn, args.repeats)
+            batched['AGV IK'] = partial(_agv, params, _ik(mech, traj, everything), dt, True)
+            batched['platform IK + AGV IK'] = partial(_both, mech, traj, everything, params,
+                                                      dt, True)
+            single['AGV IK'] = partial(_agv, params, _ik(mech, traj, mid), dt, False)
+            single['platform IK + AGV IK'] = partial(_both, mech, traj, mid, params, dt, False)
+        print(f'\n{layout}: batched, {n} samples (best / median of {args.repeats} runs)')
+        for name, fn in batched.items():
+            ts = _batch_times(fn, args.repeats)
             best, med = min(ts), statistics.median(ts)
-            line = (f'  {name:28s} {best * 1e3:7.1f} / {med * 1e3:7.1f} ms'
-                    f'  {n / best:12,.0f} / {n / med:12,.0f} samples/s')
-            if name.startswith('platform IK +') or (AGV_IMPORT_ERROR and name.startswith('plat')):
-                line += f'  (target >= 2,000,000 at the median: ' \
-                        f'{"met" if n / med >= 2e6 else "NOT met"})'
-            print(line)
-
-        k = n // 2
-        one = (traj.q[k].copy(), traj.R[k].copy(), traj.q_dot[k].copy(), traj.omega[k].copy(),
-               traj.q_ddot[k].copy(), traj.omega_dot[k].copy())
-
-        def ik_one(mech: Mechanism = mech, one=one):  # type: ignore[no-untyped-def]
-            return platform_ik(mech, *one)
-
-        singles: dict[str, Callable[[], object]] = {'platform IK (pos+vel+acc)': ik_one}
-        if AGV_IMPORT_ERROR is None:
-            ik1 = ik_one()
-
-            def agv_one(ik1=ik1, params=params):  # type: ignore[no-untyped-def]
-                return agv_ik(params, ik1.b_dot, ik1.b_ddot, time_axis=False)
-
-            def both_one(ik_one=ik_one, params=params):  # type: ignore[no-untyped-def]
-                out = ik_one()
-                return agv_ik(params, out.b_dot, out.b_ddot, time_axis=False)
-
-            singles['AGV IK'] = agv_one
-            singles['platform IK + AGV IK'] = both_one
+            print(f'  {name:28s} {best * 1e3:7.1f} / {med * 1e3:7.1f} ms'
+                  f'  {n / best:12,.0f} / {n / med:12,.0f} samples/s'
+                  f'  (>= 2e6/s at the median: {"met" if n / med >= 2e6 else "NOT met"})')
         print(f'{layout}: single sample (median of {args.calls} calls)')
-        for name, fn in singles.items():
+        for name, fn in single.items():
             med = _single_median(fn, args.calls)
-            line = f'  {name:28s} {med * 1e6:7.1f} us'
-            if name.startswith('platform IK +') or (AGV_IMPORT_ERROR and name.startswith('plat')):
-                line += f'  (target < 50 us: {"met" if med < 50e-6 else "NOT met"})'
-            print(line)
-    print('\nnote: the batched figures include the first touch of ~70 MB of fresh output '
-          'arrays per 100,000-sample call (page faults when the allocator returns freed '
-          'memory to the OS); numpy', np.__version__)
+            print(f'  {name:28s} {med * 1e6:7.1f} us'
+                  f'  (< 50 us: {"met" if med < 50e-6 else "NOT met"})')
+    print('\nnote: each 100,000-sample platform IK call writes ~70 MB of fresh output arrays; '
+          'their first touch (page faults) is part of the batched figures.')
 
 
 if __name__ == '__main__':
