@@ -17,20 +17,20 @@ The platform itself is not driven: its pose is what the closed chain gives. Afte
 phase at the start pose, the run records (a) the platform pose MuJoCo produces against the
 commanded one, and (b) the ball-joint constraint force (``efc_force`` of the connect
 equality; it acts on the leg end, its negative on the other body) and the revolute-joint
-moment (``cfrc_int`` of the leg body, shifted to the joint centre) against
-``platform_inverse_dynamics``.
+force and moment (``cfrc_int`` of the leg body, the moment shifted to the joint centre)
+against ``platform_inverse_dynamics``.
 
 Numbers recorded (5 kHz, dt = 2e-4 s, both paper maneuvers; largest error over all 20001
-samples; force error relative to the largest ball-force component, moment error relative to
-that times the leg length):
+samples; force error (ball and revolute joint) relative to the largest ball-force component,
+moment error (revolute joint) relative to that times the leg length):
 
 ===========  ========  =========  =========  =========  ==========
 layout       maneuver  pose [m]   pose [rad] force [%]  moment [%]
 ===========  ========  =========  =========  =========  ==========
 ball_top     1         2.5e-6     8.7e-6     0.023      0.018
-ball_top     2         2.7e-6     9.3e-6     0.0023     0.0016
+ball_top     2         2.7e-6     9.3e-6     0.0038     0.0016
 ball_bottom  1         2.5e-6     7.0e-6     0.069      0.017
-ball_bottom  2         2.5e-6     6.0e-8     0.0014     0.0012
+ball_bottom  2         2.5e-6     6.0e-8     0.0038     0.0012
 ===========  ========  =========  =========  =========  ==========
 
 The pose error is the static sag of the soft constraints; the force error is mostly the leg
@@ -125,7 +125,11 @@ def build_model(mech, params, ik0, q0, R0, dt):
 
 
 def simulate(mech, params, traj):
-    """Run MuJoCo along traj; return platform pose, ball forces, revolute moments, ours."""
+    """Run MuJoCo along traj; return platform pose, joint loads and ours.
+
+    The joint loads are the force of each leg on the body at its ball end, and the force and
+    moment (about the joint centre) of each leg on the body at its revolute end, world.
+    """
     ik = platform_ik(mech, traj.q, traj.R, traj.q_dot, traj.omega, traj.q_ddot,
                      traj.omega_dot)
     ours = platform_inverse_dynamics(mech, params, ik, traj.R, traj.omega, traj.omega_dot,
@@ -144,6 +148,7 @@ def simulate(mech, params, traj):
     n = len(traj.t)
     pos, quat = np.zeros((n, 3)), np.zeros((n, 4))
     ball_force, revolute_moment = np.zeros((n, 3, 3)), np.zeros((n, 3, 3))
+    revolute_force = np.zeros((n, 3, 3))
 
     def drive(k: int) -> None:
         data.qpos[qadr] = (ik.b[k] - ik0.b)[:, :2]
@@ -168,8 +173,9 @@ def simulate(mech, params, traj):
             torque, force = data.cfrc_int[legs[i], :3], data.cfrc_int[legs[i], 3:]
             arm = data.subtree_com[roots[i]] - data.xpos[legs[i]]
             revolute_moment[k, i] = -(torque + np.cross(arm, force))
+            revolute_force[k, i] = -force
         mujoco.mj_step(model, data)
-    return pos, quat, ball_force, revolute_moment, ours
+    return pos, quat, ball_force, revolute_force, revolute_moment, ours
 
 
 def _angle_between(quat_wxyz: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -193,15 +199,18 @@ def test_leg_forces_match_mujoco(layout, maneuver):
     params = PlatformParams()
     make = paper_maneuver_1 if maneuver == 1 else paper_maneuver_2
     traj = make(mech, rate_hz=RATE_HZ)
-    pos, quat, ball_force, revolute_moment, ours = simulate(mech, params, traj)
+    pos, quat, ball_force, revolute_force, revolute_moment, ours = simulate(mech, params,
+                                                                            traj)
 
     pose_m = np.max(np.linalg.norm(pos - traj.q, axis=-1))
     pose_rad = np.max(_angle_between(quat, traj.R))
     ball_ours = ours.force_on_platform if layout == 'ball_top' else ours.force_on_agv
     revolute_ours = ours.moment_on_agv if layout == 'ball_top' else ours.moment_on_platform
+    revolute_force_ours = ours.force_on_agv if layout == 'ball_top' else ours.force_on_platform
     force_scale = np.max(np.abs(ball_ours))
     moment_scale = force_scale * float(np.max(mech.leg_length))
-    force_err = np.max(np.abs(ball_force - ball_ours)) / force_scale
+    force_err = max(np.max(np.abs(ball_force - ball_ours)),
+                    np.max(np.abs(revolute_force - revolute_force_ours))) / force_scale
     moment_err = np.max(np.abs(revolute_moment - revolute_ours)) / moment_scale
     print(f'\nMuJoCo {layout} maneuver {maneuver}: pose {pose_m:.2e} m {pose_rad:.2e} rad, '
           f'force {100 * force_err:.4f} % of {force_scale:.3f} N, '
