@@ -51,12 +51,16 @@ Where this departs from the paper
   eq. 2; the revolute axis is ``(cos a, -sin a, 0)``.
 * Eq. 12, ``[I - y y^T] b_dot = [I - y y^T] v``, cannot be solved for ``b_dot``: ``I - y y^T``
   is a rank-2 projector (``y`` spans its null space), so eq. 12 only says that ``v - b_dot`` is
-  parallel to ``y_leg``. The missing equation is ``b_dot_z = 0``; with it the solution above
-  follows. Eq. 11 also carries ``b_dot`` on both sides and a sign slip in the ``y_leg`` term.
-* Eqs. 13 and 19 write ``beta_ddot x l z`` (scalar times vector as a cross product); the
-  intended terms are ``alpha_leg x r`` and ``omega_leg x r_dot`` as used here.
+  parallel to ``y_leg`` (eq. 11 is the same identity, with ``b_dot`` on both sides). The
+  missing equation is ``b_dot_z = 0``; with it the solution above follows.
+* Eq. 13 writes ``beta_ddot x l z_leg`` and ``beta_dot x l z_leg_dot`` (scalars in cross
+  products); the intended terms are ``beta_ddot x_leg x r`` and ``omega_leg x r_dot``.
 * Eq. 17 has the leg term with the wrong sign: with ``z_leg`` along the leg from bottom to top
-  (eq. 14: the lower end is at ``-l z_leg``), ``b_dot = v - omega_leg x l z_leg``.
+  (eqs. 14-16: ``b - top`` has leg-frame components ``(0, 0, -l)``),
+  ``b_dot = v - omega_leg x l z_leg``. Eq. 19, its derivative, keeps that sign and also drops
+  the terms that come from the leg plane turning with the platform: ``omega_dot x r`` and
+  ``zeta_dot (omega x x_leg) x r`` (``alpha_leg = omega_dot + zeta_ddot x_leg
+  + zeta_dot omega x x_leg``).
 * Eq. 18 (``zeta`` from ``acos``) measures the leg angle from ``-p_abs``, which equals the
   in-plane angle from ``d_i`` only for radial leg planes and attachments at platform height,
   and loses the sign; the in-plane angle from ``d_i`` is used.
