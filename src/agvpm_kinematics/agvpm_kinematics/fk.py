@@ -62,6 +62,15 @@ class FKResult:
     residual: NDArray[np.float64]
 
 
+def _cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Cross product over the last axis (cheaper than np.cross on small batches)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
+
+
 def _residual(mech: Mechanism, q: NDArray[np.float64], R: NDArray[np.float64],
               b: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
     """Constraints (n, 6) and the pieces of the Jacobian, for n samples."""
@@ -118,25 +127,28 @@ def forward_kinematics(mech: Mechanism, b: ArrayLike, q_guess: ArrayLike, R_gues
     q = np.array(np.broadcast_to(q0, shape + (3,)).reshape(n, 3))
     R = np.array(np.broadcast_to(R0, shape + (3, 3)).reshape(n, 3, 3))
     ball_top = mech.layout == 'ball_top'
-    f = _residual(mech, q, R, bb)[0]
-    residual = np.max(np.abs(f), axis=-1)
-    converged = residual <= tol
+    residual = np.full(n, np.nan)
+    converged = np.zeros(n, dtype=bool)
     iterations = np.zeros(n, dtype=np.int64)
-    for _ in range(max_iter):
-        active = np.flatnonzero(~converged & np.isfinite(residual))
-        if active.size == 0:
-            break
+    active = np.arange(n)
+    for it in range(max_iter + 1):
         qa, Ra, ba = q[active], R[active], bb[active]
         f, p, x, e, length = _residual(mech, qa, Ra, ba)
+        res = np.max(np.abs(f), axis=-1)
+        residual[active] = res
+        done = res <= tol
+        converged[active] = done
+        keep = ~done & np.isfinite(res)
+        if it == max_iter or not np.any(keep):
+            break
+        active, qa, Ra, ba = active[keep], qa[keep], Ra[keep], ba[keep]
+        f, p, x, e, length = f[keep], p[keep], x[keep], e[keep], length[keep]
         e_hat = e / length[..., None]
         jac = np.empty((active.size, 6, 6))
         jac[:, 0:3, 0:3] = e_hat
-        jac[:, 0:3, 3:6] = np.cross(p, e_hat)
+        jac[:, 0:3, 3:6] = _cross(p, e_hat)
         jac[:, 3:6, 0:3] = x
-        if ball_top:
-            jac[:, 3:6, 3:6] = np.cross(p, x)
-        else:
-            jac[:, 3:6, 3:6] = np.cross(x, (qa[:, None, :] - ba))
+        jac[:, 3:6, 3:6] = _cross(p, x) if ball_top else _cross(x, qa[:, None, :] - ba)
         rhs = -f[..., None]
         try:
             step = np.linalg.solve(jac, rhs)[..., 0]
@@ -148,9 +160,6 @@ def forward_kinematics(mech: Mechanism, b: ArrayLike, q_guess: ArrayLike, R_gues
         q[active] = qa + step[:, :3]
         R[active] = rotvec_to_matrix(step[:, 3:]) @ Ra
         iterations[active] += 1
-        f_new = _residual(mech, q[active], R[active], ba)[0]
-        residual[active] = np.max(np.abs(f_new), axis=-1)
-        converged[active] = residual[active] <= tol
     residual = np.where(np.isfinite(residual), residual, np.nan)
     return FKResult(q=q.reshape(shape + (3,)), R=R.reshape(shape + (3, 3)),
                     converged=converged.reshape(shape), iterations=iterations.reshape(shape),
