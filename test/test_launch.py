@@ -71,6 +71,7 @@ class Launch:
         table_file.write_text(json.dumps(table))
         params = tmp / 'params.yaml'
         params.write_text('/**:\n  ros__parameters: {}\n')
+        kw.setdefault('stdout', subprocess.PIPE)
         self.proc = procs.python('agvpm_bringup.tools.launch', '--table', str(table_file),
                                  '--params', str(params), *args, **kw)
         self.lines: list[str] = []

@@ -44,7 +44,16 @@ for rx, m in got:
 
 def receive(procs: Procs, count: int, timeout: float = 60.0) -> subprocess.Popen[str]:
     return procs.start([sys.executable, '-c', RECEIVER, str(count), str(timeout)],
-                       stderr=subprocess.PIPE)
+                       stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def maneuver(procs: Procs, *params: str) -> subprocess.Popen[str]:
+    """The node with ``-p`` parameters, waiting for any subscriber only (no suite here)."""
+    args = ['--ros-args', '-p', 'wait_for_subscribers:=30.0', '-p', 'wait_for_topics:=[]',
+            '-p', 'wait_for_nodes:=[]']
+    for p in params:
+        args += ['-p', p]
+    return procs.python('agvpm_bringup.nodes.maneuver', *args, stdout=subprocess.PIPE)
 
 
 def collect(receiver: subprocess.Popen[str]) -> list[dict]:
@@ -104,9 +113,7 @@ def _mechanism() -> kin.Mechanism:
 def test_paper1_count_values_and_schedule(procs: Procs) -> None:
     traj = kin.paper_maneuver_1(_mechanism(), rate_hz=100.0)
     receiver = receive(procs, len(traj.t))
-    node = procs.python('agvpm_bringup.nodes.maneuver', '--ros-args', '-p', 'maneuver:=paper1',
-                        '-p', 'rate_hz:=100.0', '-p', 'start_delay:=0.5',
-                        '-p', 'wait_for_subscribers:=30.0')
+    node = maneuver(procs, 'maneuver:=paper1', 'rate_hz:=100.0', 'start_delay:=0.5')
     got = collect(receiver)
     log, _ = node.communicate(timeout=30)
     assert node.returncode == 0, log
@@ -140,12 +147,10 @@ def test_segment_repeated_back_and_forth(procs: Procs) -> None:
     traj = back_and_forth(one, 3)
     np.testing.assert_array_equal(traj.q, want_q)
     receiver = receive(procs, len(traj.t))
-    node = procs.python('agvpm_bringup.nodes.maneuver', '--ros-args',
-                        '-p', 'maneuver:=segment', '-p', 'rate_hz:=50.0', '-p', 'repeat:=3',
-                        '-p', f'segment.translation:={json.dumps(dq.tolist())}',
-                        '-p', f'segment.rotation:={json.dumps(rotvec.tolist())}',
-                        '-p', 'segment.duration:=1', '-p', 'start_delay:=0.2',
-                        '-p', 'wait_for_subscribers:=30.0')
+    node = maneuver(procs, 'maneuver:=segment', 'rate_hz:=50.0', 'repeat:=3',
+                    f'segment.translation:={json.dumps(dq.tolist())}',
+                    f'segment.rotation:={json.dumps(rotvec.tolist())}',
+                    'segment.duration:=1', 'start_delay:=0.2')
     a = arrays(collect(receiver))
     node.communicate(timeout=30)
     assert node.returncode == 0
@@ -156,8 +161,7 @@ def test_segment_repeated_back_and_forth(procs: Procs) -> None:
 
 
 def test_unknown_maneuver_fails_cleanly(procs: Procs) -> None:
-    node = procs.python('agvpm_bringup.nodes.maneuver', '--ros-args', '-p',
-                        'maneuver:=loop_the_loop')
+    node = maneuver(procs, 'maneuver:=loop_the_loop')
     log, _ = node.communicate(timeout=30)
     assert node.returncode == 2
     assert "unknown maneuver 'loop_the_loop'" in log
@@ -165,12 +169,15 @@ def test_unknown_maneuver_fails_cleanly(procs: Procs) -> None:
 
 def test_launch_exits_after_the_maneuver(procs: Procs, tmp_path: pathlib.Path) -> None:
     params = tmp_path / 'params.yaml'
-    params.write_text('/**:\n  ros__parameters:\n    start_delay: 0.2\n')
+    # the receiver stands in for the controller and the drivers the node waits for
+    params.write_text('/**:\n  ros__parameters:\n    start_delay: 0.2\n'
+                      '    wait_for_nodes: [/maneuver_test_receiver]\n'
+                      '    wait_for_topics: [/platform/command]\n')
     traj = kin.paper_maneuver_2(_mechanism(), rate_hz=50.0)
     receiver = receive(procs, len(traj.t))
     launch = procs.python('agvpm_bringup.tools.launch', '--params', str(params), '--only',
                           'maneuver', '--maneuver', 'paper2', '--rate', '50', '--no-record',
-                          '--exit-after-maneuver')
+                          '--exit-after-maneuver', stdout=subprocess.PIPE)
     out, _ = launch.communicate(timeout=60)
     assert launch.returncode == 0, out
     assert '[launch]   maneuver finished: ending the launch' in out

@@ -81,7 +81,7 @@ def test_once_renders_a_snapshot_of_published_messages(procs: Procs) -> None:
     rng = np.random.default_rng(7)
     values = _agv_values(rng)
     out = procs.python('agvpm_bringup.tools.monitor', '--once', '--wait', '5',
-                       stderr=subprocess.PIPE)
+                       stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     procs.start([sys.executable, '-c', PUBLISHER, json.dumps(values)])
     text, err = out.communicate(timeout=60)
     assert out.returncode == 0, err
@@ -116,7 +116,8 @@ def test_once_renders_a_snapshot_of_published_messages(procs: Procs) -> None:
 
 @pytest.mark.system
 def test_once_without_any_publisher_says_so(procs: Procs) -> None:
-    out = procs.python('agvpm_bringup.tools.monitor', '--once', '--wait', '0.5')
+    out = procs.python('agvpm_bringup.tools.monitor', '--once', '--wait', '0.5',
+                       stdout=subprocess.PIPE)
     text, _ = out.communicate(timeout=60)
     assert out.returncode == 1
     assert 'no /platform/status yet' in text
@@ -154,7 +155,8 @@ def test_plain_prints_a_snapshot_per_refresh(procs: Procs) -> None:
     import signal
     import time
 
-    mon = procs.python('agvpm_bringup.tools.monitor', '--plain', '--rate', '4')
+    mon = procs.python('agvpm_bringup.tools.monitor', '--plain', '--rate', '4',
+                       stdout=subprocess.PIPE)
     time.sleep(3.0)
     mon.send_signal(signal.SIGINT)
     text, _ = mon.communicate(timeout=30)

@@ -15,6 +15,11 @@ schedule does not drift however long the maneuver. A late command is still publi
 sample is dropped). ``repeat: N`` plays the maneuver N times, alternately forward and
 time-reversed, so that the commanded pose stays continuous.
 
+Before trajectory time 0 (``start_delay`` after the wait), the node waits up to
+``wait_for_subscribers`` seconds for a subscriber of ``/platform/command``, for the nodes of
+``wait_for_nodes`` (default the controller) to subscribe it, and for subscribers on
+``wait_for_topics`` (default the drivers' ``/agv<i>/setpoint``); ``[]`` waits for none.
+
 Parameters are declared with descriptions (``agvpm maneuver --ros-args -p ...``). The
 mechanism (which fixes the start height of the paper's maneuvers) comes from the parameter
 file given with ``--params-file`` (else the installed one).
@@ -270,6 +275,15 @@ class ManeuverPublisher(Node):
             'segment.start_rotation', [0.0, 0.0, 0.0],
             'segment: start orientation as a rotation vector, world [rad]')]
         self.frame_id = str(declare('frame_id', 'world', 'header.frame_id of the commands'))
+        # ([] on the command line reads as "not set": None)
+        self.wait_nodes = ['/' + str(v).lstrip('/') for v in declare(
+            'wait_for_nodes', ['/motion_base_controller'],
+            f'before starting, also wait (within wait_for_subscribers) until each of these '
+            f'nodes subscribes {TOPIC}: by default the controller ([]: none)') or []]
+        self.wait_topics = [str(v) for v in declare(
+            'wait_for_topics', ['/agv1/setpoint', '/agv2/setpoint', '/agv3/setpoint'],
+            'before starting, also wait (within wait_for_subscribers) until each of these '
+            'topics has a subscriber: by default the three AGV drivers ([]: none)') or []]
         if not (self.rate_hz > 0.0 and math.isfinite(self.rate_hz)):
             raise ValueError(f'rate_hz must be positive, got {self.rate_hz}')
         if self.repeat < 1:
@@ -296,12 +310,22 @@ class ManeuverPublisher(Node):
         """Wait for a subscriber, then publish every command at its time; the exit status."""
         log = self.get_logger()
         deadline = time.monotonic() + self.wait_subscribers
-        while (self.wait_subscribers > 0.0 and self.pub.get_subscription_count() == 0
-               and time.monotonic() < deadline):
+
+        def missing() -> list[str]:
+            """What is not there yet: topics without a subscriber, nodes not subscribed."""
+            out = [TOPIC] if self.pub.get_subscription_count() == 0 else []
+            out += [t for t in self.wait_topics if self.count_subscribers(t) == 0]
+            if self.wait_nodes:
+                subscribed = {f'{i.node_namespace.rstrip("/")}/{i.node_name}'
+                              for i in self.get_subscriptions_info_by_topic(TOPIC)}
+                out += [f'{n} on {TOPIC}' for n in self.wait_nodes if n not in subscribed]
+            return out
+
+        while self.wait_subscribers > 0.0 and missing() and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
-        if self.wait_subscribers > 0.0 and self.pub.get_subscription_count() == 0:
-            log.warning(f'no subscriber on {TOPIC} after {self.wait_subscribers:g} s: '
-                        'publishing anyway')
+        if self.wait_subscribers > 0.0 and (absent := missing()):
+            log.warning(f'no subscriber: {", ".join(absent)} after '
+                        f'{self.wait_subscribers:g} s: publishing anyway')
         # t0: ROS time and monotonic time of trajectory time t[0], taken together.
         t0_ns = self.get_clock().now().nanoseconds + round(self.start_delay * 1e9)
         t0_mono = time.monotonic_ns() + round(self.start_delay * 1e9)
@@ -318,7 +342,8 @@ class ManeuverPublisher(Node):
                 return 0
         span = (time.monotonic_ns() - t0_mono) * 1e-9
         if not self.pub.wait_for_all_acked(Duration(seconds=2.0)):
-            log.warning('not every subscriber acknowledged every command within 2 s')
+            log.info('not every subscriber acknowledged every command within 2 s '
+                     '(one may have gone)')
         late = sorted(lateness)
         log.info(f'published {len(msgs)} commands in {span:.3f} s; lateness median '
                  f'{statistics.median(late) * 1e3:.3f} ms, p99 '
