@@ -1,6 +1,6 @@
 """``agvpm monitor``: a live terminal view of the motion base, a few times a second.
 
-Usage: ``agvpm monitor [--rate 4] [--plain] [--once [--wait 2]] [--color auto|always|never]``.
+Usage: ``agvpm monitor [--rate 4] [--plain] [--once [--wait 3]] [--color auto|always|never]``.
 
 Shows, per AGV, the latest ``/agv<i>/torque`` (drive and steer torque [N m]),
 ``/agv<i>/setpoint`` (mode, steer angle [deg], drive rate [rad/s]) and ``/agv<i>/leg_load``
@@ -256,8 +256,9 @@ def main(argv: list[str] | None = None) -> int:
                         help='print one snapshot per refresh instead of redrawing in place')
     parser.add_argument('--once', action='store_true',
                         help='listen for --wait s, print one snapshot and exit')
-    parser.add_argument('--wait', type=float, default=2.0,
-                        help='with --once: how long to listen [s] (default 2)')
+    parser.add_argument('--wait', type=float, default=3.0,
+                        help='with --once: how long to listen [s] (default 3: discovery of '
+                             'a whole suite can take seconds on a busy machine)')
     parser.add_argument('--color', '--colour', choices=('auto', 'always', 'never'),
                         default='auto', help='ANSI colours (auto: on a terminal)')
     args = parser.parse_args(argv)
