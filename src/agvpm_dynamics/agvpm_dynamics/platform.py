@@ -187,6 +187,7 @@ class LegForces:
 # overhead would dominate). Legs are separate variables; a vector is a tuple of 3 components.
 Vec = tuple[Any, Any, Any]
 _CHUNK = 4096
+_DEFAULT_LIMITS = DynamicsLimits()
 _INF = math.inf
 
 
@@ -436,7 +437,7 @@ def platform_inverse_dynamics(
         (S = ()) is computed on Python floats, a batch on numpy arrays in chunks; both run
         the same arithmetic.
     """
-    limits = DynamicsLimits() if limits is None else limits
+    limits = _DEFAULT_LIMITS if limits is None else limits
     if mech.layout not in LAYOUTS:
         raise ValueError(f'unknown layout {mech.layout!r}; expected one of {LAYOUTS}')
     ball_top = mech.layout == 'ball_top'
