@@ -29,6 +29,9 @@ setup(
             'launch = agvpm_bringup.tools.launch:main',
             'monitor = agvpm_bringup.tools.monitor:main',
             'maneuver = agvpm_bringup.nodes.maneuver:main',
+            'record = agvpm_bringup.tools.record:main',
+            'play = agvpm_bringup.tools.play:main',
+            'bag = agvpm_bringup.tools.bag:main',
         ],
     },
 )
