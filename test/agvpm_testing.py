@@ -8,6 +8,7 @@ import pathlib
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -19,17 +20,33 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 
 class Procs:
-    """Start processes in their own process group; kill every one at teardown."""
+    """Start processes in their own process group; kill every one at teardown.
+
+    By default a process's output goes to a log file (a pipe nobody reads would fill up and
+    block a long-running process); :meth:`log` reads it back.
+    """
 
     def __init__(self) -> None:
         self.procs: list[subprocess.Popen[str]] = []
+        self.logs: dict[int, pathlib.Path] = {}
+        self.tmp = pathlib.Path(tempfile.mkdtemp(prefix='agvpm_test_'))
 
     def start(self, args: list[str], **kw: object) -> subprocess.Popen[str]:
-        kw.setdefault('stdout', subprocess.PIPE)
+        log = None
+        if 'stdout' not in kw:
+            log = self.tmp / f'{len(self.procs)}_{pathlib.Path(args[-1]).name[:40]}.log'
+            kw['stdout'] = open(log, 'w')  # noqa: SIM115 -- closed with the process
         kw.setdefault('stderr', subprocess.STDOUT)
         proc = subprocess.Popen(args, text=True, start_new_session=True, **kw)  # type: ignore[call-overload]
         self.procs.append(proc)
+        if log is not None:
+            self.logs[proc.pid] = log
         return proc
+
+    def log(self, proc: subprocess.Popen[str]) -> str:
+        """Everything the process has printed so far (when it logs to a file)."""
+        path = self.logs.get(proc.pid)
+        return path.read_text(errors='replace') if path else ''
 
     def python(self, module: str, *args: str, **kw: object) -> subprocess.Popen[str]:
         return self.start([sys.executable, '-m', module, *args], **kw)

@@ -61,5 +61,6 @@
     control_rate_hz: 200.0        # agv_driver: hardware update rate [Hz]
     odom_rate_hz: 50.0            # agv_driver: odometry and joint states [Hz]
     setpoint_timeout: 0.5         # agv_driver: stop the AGV without setpoints for [s]
-    position_gain: 2.0            # agv_driver: along-track position feedback [1/s]
+    position_gain: 4.0            # agv_driver: along-track position feedback [1/s]
+    cross_track_gain: 2.0         # agv_driver: Stanley cross-track steering gain [1/s]
     observer_rate_hz: 50.0        # observer: /platform/realized [Hz]

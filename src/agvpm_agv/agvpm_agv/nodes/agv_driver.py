@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 from collections.abc import Callable
 
 import numpy as np
@@ -57,8 +58,11 @@ class AgvDriver(Node):
             'setpoint_timeout', 0.5,
             d(description='stop the AGV without a setpoint for this long [s]')).value)
         self.position_gain = float(self.declare_parameter(
-            'position_gain', 2.0,
+            'position_gain', 4.0,
             d(description='along-track position feedback added to the drive rate [1/s]')).value)
+        self.cross_track_gain = float(self.declare_parameter(
+            'cross_track_gain', 2.0,
+            d(description='Stanley cross-track gain of the steering correction [1/s]')).value)
         self.hardware_name = str(self.declare_parameter(
             'hardware', 'sim', d(description=f'hardware interface, one of {sorted(HARDWARE)}')
         ).value)
@@ -78,6 +82,7 @@ class AgvDriver(Node):
         self.timed_out = False
         self.odom_every = max(1, round(self.rate / odom_rate))
         self.ticks = 0
+        self.last_update = 0.0
         self.prefix = f'agv{self.agv}'
 
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
@@ -115,14 +120,29 @@ class AgvDriver(Node):
         self._command(msg)
 
     def _command(self, msg: AgvSetpoint) -> None:
+        """Setpoint plus position feedback on the setpoint's b_i.
+
+        Along the wheel heading the error feeds the drive rate (gain ``position_gain``);
+        across it, while the setpoint moves, it turns the wheels by the Stanley angle
+        ``atan(cross_track_gain * e / (speed + 0.05 m/s))`` (clipped to 0.3 rad) toward the
+        path. At rest there is no cross-track correction (a synchro drive would have to steer
+        on the spot for a sub-millimetre error).
+        """
         assert self.hw is not None
         state = self.hw.read_state()
-        # Along-track feedback: close the position loop the setpoint's b_i defines.
         err_x = msg.position.x - float(state.x)
         err_y = msg.position.y - float(state.y)
-        along = err_x * math.cos(msg.steer_angle) + err_y * math.sin(msg.steer_angle)
+        c, s = math.cos(msg.steer_angle), math.sin(msg.steer_angle)
+        along = err_x * c + err_y * s
+        cross = -err_x * s + err_y * c
         drive_rate = msg.drive_rate + self.position_gain * along / self.params.wheel_radius
-        self.hw.command(msg.steer_angle, msg.steer_rate, drive_rate,
+        speed = self.params.wheel_radius * msg.drive_rate  # signed, along the heading
+        steer = msg.steer_angle
+        if abs(speed) > self.params.hold_speed:
+            delta = math.atan(self.cross_track_gain * cross / (abs(speed) + 0.05))
+            delta = max(-0.3, min(0.3, delta))
+            steer += delta if speed > 0 else -delta
+        self.hw.command(steer, msg.steer_rate, drive_rate,
                         steer_acceleration=msg.steer_acceleration,
                         drive_acceleration=msg.drive_acceleration)
 
@@ -143,7 +163,14 @@ class AgvDriver(Node):
                 f'{self.prefix}: no setpoint for {self.timeout:.2f} s: stopping the AGV')
         elif self.last_setpoint is not None and not self.timed_out:
             self._command(self.last_setpoint)  # keep the position loop closed between setpoints
-        state = self.hw.update(1.0 / self.rate)
+        # advance by the wall time really elapsed (a late timer must not slow the simulated
+        # AGV down), in steps of at most one control period, at most 0.1 s at once
+        now = time.monotonic()
+        elapsed = min(0.1, now - self.last_update) if self.last_update else 1.0 / self.rate
+        self.last_update = now
+        steps = max(1, math.ceil(elapsed * self.rate - 1e-9))
+        for _ in range(steps):
+            state = self.hw.update(elapsed / steps)
         self.ticks += 1
         if self.ticks % self.odom_every == 0:
             self._publish_state(state)

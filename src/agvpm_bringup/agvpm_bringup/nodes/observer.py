@@ -2,7 +2,8 @@
 
 Subscribes ``/agv<i>/odom`` (the realised AGV positions b_i) and ``/platform/command``; runs
 the library's forward kinematics (Newton iteration from the last solution) on the three
-latest odometries and publishes ``/platform/realized`` (``geometry_msgs/PoseStamped``) and
+latest odometries (each brought to the newest odometry's time with its own velocity) and
+publishes ``/platform/realized`` (``geometry_msgs/PoseStamped``) and
 ``/platform/tracking_error`` (``agvpm_msgs/TrackingError``: realised minus commanded, the
 command taken at the odometry time by interpolating the stamped command stream). A user sees
 here whether the AGVs really carry the platform where it was commanded.
@@ -41,7 +42,7 @@ class Observer(Node):
                                     'rate of /platform/realized [Hz]'))
         if not self.rate > 0:
             raise ValueError('observer_rate_hz must be > 0')
-        self.odom: list[tuple[int, np.ndarray] | None] = [None, None, None]
+        self.odom: list[tuple[int, np.ndarray, np.ndarray] | None] = [None, None, None]
         self.commands: deque[tuple[int, np.ndarray, np.ndarray]] = deque(maxlen=2000)
         self.q_guess: np.ndarray | None = None
         self.R_guess: np.ndarray | None = None
@@ -55,7 +56,8 @@ class Observer(Node):
         self.create_timer(1.0 / self.rate, self.on_timer)
 
     def on_odom(self, k: int, msg: Odometry) -> None:
-        self.odom[k] = (conv.stamp_to_ns(msg.header.stamp), conv.vec(msg.pose.pose.position))
+        self.odom[k] = (conv.stamp_to_ns(msg.header.stamp), conv.vec(msg.pose.pose.position),
+                        conv.vec(msg.twist.twist.linear))
 
     def on_command(self, msg: PlatformCommand) -> None:
         stamp_ns, q, quat, _ = conv.command_arrays(msg)
@@ -85,8 +87,11 @@ class Observer(Node):
     def on_timer(self) -> None:
         if any(o is None for o in self.odom) or self.q_guess is None:
             return
-        stamp_ns = min(o[0] for o in self.odom)  # type: ignore[index]
-        b = np.array([o[1] for o in self.odom])  # type: ignore[index]
+        # the three odometries are from different instants: bring them to the newest one
+        # with their own velocities (the AGV body frame is parallel to world)
+        stamp_ns = max(o[0] for o in self.odom)  # type: ignore[index]
+        b = np.array([o[1] + o[2] * ((stamp_ns - o[0]) * 1e-9)  # type: ignore[index]
+                      for o in self.odom])
         fk = forward_kinematics(self.mech, b, self.q_guess, self.R_guess)
         converged = bool(np.all(fk.converged))
         err = TrackingError()
@@ -98,12 +103,13 @@ class Observer(Node):
             self.q_guess, self.R_guess = q, R
             self.realized_pub.publish(conv.pose_stamped(err.header.stamp, q, R))
             ref = self._command_at(stamp_ns)
-            if ref is not None:
-                dq = q - ref[0]
-                dr = matrix_to_rotvec(R @ ref[1].T)
-                err.position_error, err.rotation_error = conv.to_vector3(dq), conv.to_vector3(dr)
-                err.position_error_norm = float(np.linalg.norm(dq))
-                err.rotation_error_norm = float(np.linalg.norm(dr))
+            if ref is None:
+                return  # no command at this time: nothing to compare with
+            dq = q - ref[0]
+            dr = matrix_to_rotvec(R @ ref[1].T)
+            err.position_error, err.rotation_error = conv.to_vector3(dq), conv.to_vector3(dr)
+            err.position_error_norm = float(np.linalg.norm(dq))
+            err.rotation_error_norm = float(np.linalg.norm(dr))
         self.error_pub.publish(err)
 
 

@@ -1,0 +1,154 @@
+"""System test of the node suite: the launcher starts the real processes (controller, three
+AGV drivers, observer), the maneuver publisher plays the paper's maneuver 1, and a probe in
+the test process checks every published setpoint, torque and leg load against the library
+chain for the same commands, the final AGV positions against the inverse kinematics, and the
+realised platform pose against the command."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from agvpm_testing import Procs, RosProbe, stamp_ns
+
+pytestmark = pytest.mark.system
+
+AGVS = (1, 2, 3)
+
+
+def _topics() -> dict[str, type]:
+    from agvpm_msgs.msg import (AgvSetpoint, AgvTorque, LegLoad, MotionBaseStatus,
+                                PlatformCommand, TrackingError)
+    from nav_msgs.msg import Odometry
+    topics: dict[str, type] = {'/platform/command': PlatformCommand,
+                               '/platform/status': MotionBaseStatus,
+                               '/platform/tracking_error': TrackingError}
+    for i in AGVS:
+        topics[f'/agv{i}/setpoint'] = AgvSetpoint
+        topics[f'/agv{i}/torque'] = AgvTorque
+        topics[f'/agv{i}/leg_load'] = LegLoad
+        topics[f'/agv{i}/odom'] = Odometry
+    return topics
+
+
+@pytest.fixture
+def suite(procs: Procs):  # type: ignore[no-untyped-def]
+    launch = procs.python('agvpm_bringup.tools.launch', '--no-record', '--color', 'never')
+    probe = RosProbe(_topics())
+    try:
+        yield launch, probe
+    finally:
+        probe.close()
+
+
+def test_maneuver_through_the_running_suite(suite, procs: Procs) -> None:  # type: ignore[no-untyped-def]
+    from agvpm_bringup.config import SuiteConfig, default_params_file
+    from agvpm_bringup.conversions import command_motion, quat
+    from agvpm_msgs.msg import AgvSetpoint, MotionBaseStatus
+    from agvpm_kinematics import platform_ik
+    from agvpm_kinematics.rotation import normalize_quat
+
+    launch, probe = suite
+    maneuver = procs.python('agvpm_bringup.nodes.maneuver', '--ros-args', '--params-file',
+                            str(default_params_file()), '-p', 'maneuver:=paper1',
+                            '-p', 'rate_hz:=100.0', '-p', 'wait_for_subscribers:=30.0',
+                            # the probe is the only subscriber of tracking_error: wait for it
+                            '-p', 'wait_for_topics:=[/agv1/setpoint, /agv2/setpoint, '
+                            '/agv3/setpoint, /platform/tracking_error]')
+    maneuver.wait(timeout=60)
+    assert maneuver.returncode == 0, procs.log(maneuver)
+    assert launch.poll() is None, 'the suite died during the maneuver:\n' + procs.log(launch)
+    n_cmd = 401
+    done = probe.wait_for(
+        lambda: all(probe.count(f'/agv{i}/leg_load') >= n_cmd for i in AGVS), 10.0)
+    assert done, ({i: probe.count(f'/agv{i}/leg_load') for i in AGVS}, procs.log(launch))
+    time.sleep(1.5)  # let the simulated AGVs settle on the last setpoint
+
+    commands = probe.get('/platform/command')
+    assert len(commands) == n_cmd
+    statuses = probe.get('/platform/status')
+    codes = [s.code for s in statuses]
+    changes = [c for j, c in enumerate(codes) if j == 0 or c != codes[j - 1]]
+    # the only status change expected: the command timeout after the maneuver's end
+    assert changes in (['', 'command_timeout'], ['']), changes
+
+    # the library chain for the same commands, seeded like the controller (no driver had
+    # reported a heading before the first command: initial_heading_deg = 0)
+    config = SuiteConfig.from_yaml(default_params_file())
+    stepper = config.chain_stepper(np.zeros(3))
+    expected = {}
+    for msg in commands:
+        m = command_motion(msg, normalize_quat(quat(msg.pose.orientation)))
+        res = stepper.step(m.t, m.q, m.R, m.v, m.w, m.a, m.alpha, m.jerk, m.angular_jerk)
+        expected[stamp_ns(msg.header.stamp)] = res
+
+    worst = 0.0
+    for k, i in enumerate(AGVS):
+        setpoints = [s for s in probe.get(f'/agv{i}/setpoint')
+                     if s.mode == AgvSetpoint.MODE_TRACK]
+        torques = {stamp_ns(t.header.stamp): t for t in probe.get(f'/agv{i}/torque')}
+        loads = {stamp_ns(t.header.stamp): t for t in probe.get(f'/agv{i}/leg_load')}
+        assert len(setpoints) == n_cmd, f'agv{i}: {len(setpoints)} tracking setpoints'
+        for sp in setpoints:
+            stamp = stamp_ns(sp.header.stamp)
+            res = expected[stamp]  # KeyError: a setpoint stamped with no command's stamp
+            got = np.array([sp.position.x, sp.position.y, sp.velocity.x, sp.velocity.y,
+                            sp.acceleration.x, sp.acceleration.y, sp.steer_angle,
+                            sp.steer_rate, sp.steer_acceleration, sp.drive_rate,
+                            sp.drive_acceleration, torques[stamp].drive_torque,
+                            torques[stamp].steer_torque, loads[stamp].force.x,
+                            loads[stamp].force.y, loads[stamp].force.z,
+                            loads[stamp].friction_required])
+            want = np.array([*res.ik.b[k, :2], *res.ik.b_dot[k, :2], *res.ik.b_ddot[k, :2],
+                             res.motion.steer_angle[k], res.motion.steer_rate[k],
+                             res.motion.steer_acceleration[k], res.motion.drive_rate[k],
+                             res.motion.drive_acceleration[k], res.torques.drive_torque[k],
+                             res.torques.steer_torque[k], *res.forces.force_on_agv[k],
+                             res.forces.mu[k]])
+            assert np.all(np.isfinite(got))
+            err = np.max(np.abs(got - want) / np.maximum(1.0, np.abs(want)))
+            worst = max(worst, float(err))
+    print(f'worst relative difference published vs library: {worst:.3g}')
+    assert worst < 1e-12
+
+    # the simulated AGVs end where the inverse kinematics puts them for the final pose
+    last = commands[-1]
+    m = command_motion(last, normalize_quat(quat(last.pose.orientation)))
+    b_final = platform_ik(config.chain.mechanism, m.q, m.R).b
+    end_err = []
+    for k, i in enumerate(AGVS):
+        odom = probe.get(f'/agv{i}/odom')[-1]
+        end_err.append(math.hypot(odom.pose.pose.position.x - b_final[k, 0],
+                                  odom.pose.pose.position.y - b_final[k, 1]))
+    print('final AGV position errors [mm]:', ', '.join(f'{e * 1e3:.3f}' for e in end_err))
+    assert max(end_err) < 2e-3
+
+    if os.environ.get('AGVPM_DEBUG_DUMP'):
+        import pickle
+        from agvpm_bringup.tools.rosutil import message_to_dict
+        with open(os.environ['AGVPM_DEBUG_DUMP'], 'wb') as fh:
+            pickle.dump({t: [(r, message_to_dict(m)) for r, m in probe.messages[t]]
+                         for t in probe.messages}, fh)
+    # the realised platform pose tracks the command
+    errors = [e for e in probe.get('/platform/tracking_error') if e.converged]
+    assert len(errors) > 50
+    pos = np.array([e.position_error_norm for e in errors])
+    rot = np.array([e.rotation_error_norm for e in errors])
+    print(f'tracking error: position max {pos.max() * 1e3:.2f} mm, median '
+          f'{np.median(pos) * 1e3:.2f} mm; rotation max {math.degrees(rot.max()):.3f} deg')
+    t0 = stamp_ns(commands[0].header.stamp)
+    worst_at = sorted(zip(pos, [(stamp_ns(e.header.stamp) - t0) * 1e-9 for e in errors]))[-5:]
+    print('largest position errors [mm] at command time [s]:',
+          ', '.join(f'{p * 1e3:.1f}@{s:.2f}' for p, s in worst_at))
+    assert pos.max() < 0.03
+    assert pos[-10:].max() < 3e-3
+
+
+if __name__ == '__main__':
+    sys.exit(subprocess.call([sys.executable, '-m', 'pytest', '-s', __file__]))
