@@ -50,7 +50,7 @@ def suite(procs: Procs):  # type: ignore[no-untyped-def]
 def test_maneuver_through_the_running_suite(suite, procs: Procs) -> None:  # type: ignore[no-untyped-def]
     from agvpm_bringup.config import SuiteConfig, default_params_file
     from agvpm_bringup.conversions import command_motion, quat
-    from agvpm_msgs.msg import AgvSetpoint, MotionBaseStatus
+    from agvpm_msgs.msg import AgvSetpoint
     from agvpm_kinematics import platform_ik
     from agvpm_kinematics.rotation import normalize_quat
 
@@ -143,7 +143,8 @@ def test_maneuver_through_the_running_suite(suite, procs: Procs) -> None:  # typ
     print(f'tracking error: position max {pos.max() * 1e3:.2f} mm, median '
           f'{np.median(pos) * 1e3:.2f} mm; rotation max {math.degrees(rot.max()):.3f} deg')
     t0 = stamp_ns(commands[0].header.stamp)
-    worst_at = sorted(zip(pos, [(stamp_ns(e.header.stamp) - t0) * 1e-9 for e in errors]))[-5:]
+    worst_at = sorted(zip(pos, [(stamp_ns(e.header.stamp) - t0) * 1e-9 for e in errors],
+                          strict=True))[-5:]
     print('largest position errors [mm] at command time [s]:',
           ', '.join(f'{p * 1e3:.1f}@{s:.2f}' for p, s in worst_at))
     assert pos.max() < 0.03
