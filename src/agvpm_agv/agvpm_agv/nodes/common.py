@@ -106,7 +106,9 @@ def run_node(factory: Callable[[], Node], name: str, args: list[str] | None = No
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RCLError:
+    except (RCLError, RuntimeError):
+        # a callback that was running when Ctrl-C shut the context down fails on its next
+        # rcl call; that is the shutdown, not an error
         if rclpy.ok():
             raise
     finally:
