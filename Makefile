@@ -5,7 +5,7 @@
 setup:
 	@bash tools/setup.sh
 demo: setup
-	@./agvpm smoke
+	@./agvpm demo
 test: setup
 	@bash tools/test.sh
 lint: setup

@@ -24,6 +24,7 @@ setup(
     entry_points={
         'console_scripts': [
             'smoke = agvpm_bringup.tools.smoke:main',
+            'demo = agvpm_bringup.tools.demo:main',
             'echo = agvpm_bringup.tools.echo:main',
             'pub = agvpm_bringup.tools.pub:main',
             'launch = agvpm_bringup.tools.launch:main',
