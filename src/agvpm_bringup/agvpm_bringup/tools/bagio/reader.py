@@ -120,7 +120,7 @@ def scan(path: pathlib.Path) -> ScanResult:
     except OSError as exc:
         raise BagError(f'{path}: {exc.strerror}') from None
     with f:
-        _check_magic(path, f.read(8))
+        _check_magic(path, f.read(16))
         f.seek(0)
         reader = StreamReader(f, emit_chunks=True, validate_crcs=False,
                               record_size_limit=os.path.getsize(path))
@@ -205,7 +205,7 @@ def read_file_info(path: pathlib.Path, allow_truncated: bool = False) -> FileInf
     except OSError as exc:
         raise BagError(f'{path}: {exc.strerror}') from None
     with f:
-        _check_magic(path, f.read(8))
+        _check_magic(path, f.read(16))
         problem = ''
         f.seek(0)
         try:
