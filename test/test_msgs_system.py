@@ -58,7 +58,8 @@ def test_types_import_from_a_fresh_shell() -> None:
 def test_type_crosses_dds_between_two_processes(procs: Procs, type_name: str) -> None:
     topic = '/agvpm_test/' + type_name.rsplit('/', 1)[1].lower()
     echo = procs.python('agvpm_bringup.tools.echo', topic, '--type', type_name, '--count', '1',
-                        '--json', '--timeout', '20', stderr=subprocess.PIPE)
+                        '--json', '--timeout', '20', stdout=subprocess.PIPE,
+                        stderr=subprocess.PIPE)
     procs.python('agvpm_bringup.tools.pub', topic, type_name, json.dumps(SAMPLES[type_name]),
                  '--rate', '20', '--count', '200')
     out, err = echo.communicate(timeout=30)
