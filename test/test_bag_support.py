@@ -19,7 +19,8 @@ from agvpm_testing import ROOT, Procs
 
 MSG_DIR = ROOT / 'src' / 'agvpm_msgs' / 'msg'
 
-# Prints one JSON line per message: monotonic receive time [ns] and the raw CDR bytes (hex).
+# Prints one JSON line per message: monotonic receive time [ns], the DDS source timestamp
+# (when the publisher published it, system clock [ns]) and the raw CDR bytes (hex).
 RECEIVER = r'''
 import json, sys, time
 import rclpy
@@ -30,8 +31,8 @@ topic, type_name, count, timeout = sys.argv[1], sys.argv[2], int(sys.argv[3]), f
 rclpy.init()
 node = Node('agvpm_test_receiver')
 got = []
-def on_msg(data):
-    got.append((time.monotonic_ns(), data))
+def on_msg(data, info):
+    got.append((time.monotonic_ns(), info['source_timestamp'], data))
 node.create_subscription(message_class(type_name), topic, on_msg,
                          QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE), raw=True)
 print('ready', flush=True)
@@ -41,8 +42,8 @@ try:
         rclpy.spin_once(node, timeout_sec=0.05)
 except KeyboardInterrupt:
     pass
-for t, data in got:
-    print(json.dumps({'t': t, 'hex': data.hex()}))
+for t, src, data in got:
+    print(json.dumps({'t': t, 'src': src, 'hex': data.hex()}))
 node.destroy_node()
 rclpy.try_shutdown()
 '''
@@ -146,13 +147,22 @@ def start_receiver(procs: Procs, topic: str, type_name: str, count: int,
     return proc
 
 
-def receiver_output(proc: subprocess.Popen[str], timeout: float = 90.0
-                    ) -> list[tuple[int, bytes]]:
-    """``(monotonic receive time [ns], raw bytes)`` of every message the receiver got."""
+def receiver_rows(proc: subprocess.Popen[str], timeout: float = 90.0
+                  ) -> list[dict[str, Any]]:
+    """Every message the receiver got: ``t`` monotonic receive time [ns], ``src`` DDS source
+    timestamp [ns since epoch], ``data`` raw bytes."""
     out, err = proc.communicate(timeout=timeout)
     assert proc.returncode == 0, err
     rows = [json.loads(line) for line in out.splitlines() if line.startswith('{')]
-    return [(r['t'], bytes.fromhex(r['hex'])) for r in rows]
+    for r in rows:
+        r['data'] = bytes.fromhex(r.pop('hex'))
+    return rows
+
+
+def receiver_output(proc: subprocess.Popen[str], timeout: float = 90.0
+                    ) -> list[tuple[int, bytes]]:
+    """``(monotonic receive time [ns], raw bytes)`` of every message the receiver got."""
+    return [(r['t'], r['data']) for r in receiver_rows(proc, timeout)]
 
 
 def stop(proc: subprocess.Popen[str], sig: int = signal.SIGINT, timeout: float = 20.0) -> int:

@@ -392,15 +392,27 @@ class Bag:
                 if start_ns is None or m.log_time >= start_ns:
                     yield ch.topic, m.log_time, m.publish_time, bytes(m.data)
             return
+        # Chunks without a CRC (rosbag2's and rosbags' default) can hide damage from the
+        # record parser; reading all of a file's messages, the count must match its summary.
+        expected = None
+        if start_ns is None or start_ns <= info.start_ns:
+            expected = sum(n for cid, n in info.channel_counts.items()
+                           if cid in info.channels
+                           and (topics is None or info.channels[cid].topic in topics))
+        got = 0
         try:
             with open(info.path, 'rb') as f:
                 reader = SeekingReader(f, validate_crcs=True)
                 for _schema, channel, message in reader.iter_messages(
                         topics=None if topics is None else sorted(topics),
                         start_time=start_ns, log_time_order=True):
+                    got += 1
                     yield channel.topic, message.log_time, message.publish_time, \
                         bytes(message.data)
         except OSError as exc:
             raise BagError(f'{info.path}: {exc.strerror}') from None
         except Exception as exc:  # noqa: BLE001  (mcap, zstd, lz4, struct errors)
             raise BagError(f'{info.path}: corrupt ({_first_line(exc)})') from None
+        if expected is not None and got != expected:
+            raise BagError(f'{info.path}: corrupt (read {got} of the {expected} messages its '
+                           'summary lists)')

@@ -1,0 +1,148 @@
+"""System tests of ``agvpm play``: bags written by ``rosbags``' own writer and by the suite's
+recorder are replayed to receiver processes, which must get every message byte for byte."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import subprocess
+import sys
+import time
+
+import pytest
+from rosbags.highlevel import AnyReader
+from test_bag_support import (
+    INDEXED_PUBLISHER, platform_command, receiver_output, start_receiver, stop, typestore,
+    write_rosbags_bag)
+
+from agvpm_testing import Procs
+
+pytestmark = pytest.mark.system
+
+T0 = 1_700_000_000_000_000_000  # bag start [ns since epoch]
+
+
+def _pose(store: object, z: float, stamp_ns: int) -> object:
+    t = store.types  # type: ignore[attr-defined]
+    return t['geometry_msgs/msg/PoseStamped'](
+        header=t['std_msgs/msg/Header'](
+            stamp=t['builtin_interfaces/msg/Time'](sec=stamp_ns // 10**9,
+                                                   nanosec=stamp_ns % 10**9),
+            frame_id='world'),
+        pose=t['geometry_msgs/msg/Pose'](
+            position=t['geometry_msgs/msg/Point'](x=0.0, y=0.0, z=z),
+            orientation=t['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0)))
+
+
+def _play(procs: Procs, *args: str) -> subprocess.Popen[str]:
+    return procs.python('agvpm_bringup.tools.play', *args, '--wait-subscribers', '30',
+                        stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def test_rosbags_written_bag_replays_every_message(procs: Procs,
+                                                   tmp_path: pathlib.Path) -> None:
+    store = typestore()
+    n = 50
+    messages = []
+    for i in range(n):
+        t = T0 + i * 20_000_000
+        messages.append(('/platform/command', 'agvpm_msgs/msg/PlatformCommand', t,
+                         platform_command(store, float(i), t)))
+        messages.append(('/platform/pose', 'geometry_msgs/msg/PoseStamped', t + 5_000_000,
+                         _pose(store, 0.1 + i * 1e-3, t)))
+        messages.append(('/agvpm_test/other', 'geometry_msgs/msg/PoseStamped', t,
+                         _pose(store, -1.0, t)))
+    bag = tmp_path / 'rosbags_bag'
+    write_rosbags_bag(bag, messages, store)
+    expected: dict[str, list[bytes]] = {'/platform/command': [], '/platform/pose': []}
+    with AnyReader([bag], default_typestore=store) as reader:
+        for conn, _t, raw in reader.messages():
+            if conn.topic in expected:
+                expected[conn.topic].append(bytes(raw))
+    cmd = start_receiver(procs, '/platform/command', 'agvpm_msgs/msg/PlatformCommand', n)
+    pose = start_receiver(procs, '/platform/pose', 'geometry_msgs/msg/PoseStamped', n)
+    other = start_receiver(procs, '/agvpm_test/other', 'geometry_msgs/msg/PoseStamped', 1,
+                           timeout=8.0)
+    player = _play(procs, str(bag))
+    _, err = player.communicate(timeout=90)
+    assert player.returncode == 0, err
+    assert f'published {2 * n} messages on 2 topics' in err
+    assert [d for _t, d in receiver_output(cmd)] == expected['/platform/command']
+    assert [d for _t, d in receiver_output(pose)] == expected['/platform/pose']
+    assert receiver_output(other) == []  # not a default topic: not replayed
+
+
+def test_topics_remap_restamp_and_clock(procs: Procs, tmp_path: pathlib.Path) -> None:
+    store = typestore()
+    t = store.types
+    n = 30
+    messages = []
+    for i in range(n):
+        stamp = t['builtin_interfaces/msg/Time'](sec=1, nanosec=i)
+        msg = t['agvpm_msgs/msg/AgvTorque'](header=t['std_msgs/msg/Header'](
+            stamp=stamp, frame_id='world'), agv=1, drive_torque=float(i), steer_torque=-1.0)
+        messages.append(('/agv1/torque', 'agvpm_msgs/msg/AgvTorque', T0 + i * 10_000_000, msg))
+    bag = tmp_path / 'torque'
+    write_rosbags_bag(bag, messages, store)
+    got = start_receiver(procs, '/replayed/torque', 'agvpm_msgs/msg/AgvTorque', n)
+    clock = start_receiver(procs, '/clock', 'rosgraph_msgs/msg/Clock', 5)
+    before = time.time_ns()
+    player = _play(procs, str(bag), '--topics', '/agv1/torque', '--remap',
+                   '/agv1/torque:=/replayed/torque', '--restamp', '--clock', '50')
+    _, err = player.communicate(timeout=90)
+    after = time.time_ns()
+    assert player.returncode == 0, err
+    rows = receiver_output(got)
+    assert len(rows) == n
+    for i, (_t, data) in enumerate(rows):
+        msg = store.deserialize_cdr(data, 'agvpm_msgs/msg/AgvTorque')
+        assert msg.drive_torque == float(i) and msg.steer_torque == -1.0
+        stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+        assert before < stamp < after  # restamped with the current time
+    ticks = [store.deserialize_cdr(d, 'rosgraph_msgs/msg/Clock').clock
+             for _t, d in receiver_output(clock)]
+    times = [c.sec * 10**9 + c.nanosec for c in ticks]
+    assert len(times) == 5 and times == sorted(times)
+    assert T0 - 10**9 < times[0] and times[-1] < T0 + n * 10_000_000 + 10**9
+
+
+def test_bare_mcap_start_offset_and_loop(procs: Procs, tmp_path: pathlib.Path) -> None:
+    store = typestore()
+    n = 30
+    bag = tmp_path / 'loop'
+    write_rosbags_bag(bag, [('/platform/command', 'agvpm_msgs/msg/PlatformCommand',
+                             T0 + i * 10_000_000, platform_command(store, float(i)))
+                            for i in range(n)], store)
+    (mcap_file,) = bag.glob('*.mcap')
+    want = 45
+    got = start_receiver(procs, '/platform/command', 'agvpm_msgs/msg/PlatformCommand', want)
+    player = _play(procs, str(mcap_file), '--start-offset', '0.1', '--loop')
+    rows = receiver_output(got)
+    assert stop(player) == 0
+    xs = [store.deserialize_cdr(d, 'agvpm_msgs/msg/PlatformCommand').pose.position.x
+          for _t, d in rows]
+    one_pass = [float(i) for i in range(10, n)]  # 0.1 s in: messages 10..29
+    assert xs == (one_pass * 3)[:want]
+
+
+def test_recorders_own_bag_replays_byte_for_byte(procs: Procs, tmp_path: pathlib.Path) -> None:
+    bag = tmp_path / 'recorded'
+    count = 100
+    log = open(tmp_path / 'recorder.log', 'w')  # noqa: SIM115
+    rec = procs.start([sys.executable, '-m', 'agvpm_bringup.tools.record', '-o', str(bag),
+                       '/platform/command'], stdout=log, stderr=subprocess.STDOUT)
+    pub = procs.start([sys.executable, '-c', INDEXED_PUBLISHER, '/platform/command', '100',
+                       str(count)], stdout=subprocess.PIPE)
+    out, _ = pub.communicate(timeout=90)
+    assert len(json.loads(out)) == count
+    time.sleep(0.5)
+    assert stop(rec) == 0
+    store = typestore()
+    with AnyReader([bag], default_typestore=store) as reader:
+        recorded = [bytes(raw) for _c, _t, raw in reader.messages()]
+    assert len(recorded) == count
+    got = start_receiver(procs, '/platform/command', 'agvpm_msgs/msg/PlatformCommand', count)
+    player = _play(procs, str(bag))
+    _, err = player.communicate(timeout=90)
+    assert player.returncode == 0, err
+    assert [d for _t, d in receiver_output(got)] == recorded
