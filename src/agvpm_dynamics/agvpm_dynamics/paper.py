@@ -183,11 +183,14 @@ def plot_figures(runs: dict[tuple[str, int], Run], out_dir: Path, dpi: int = 100
         for layout in LAYOUTS:
             run = runs[layout, maneuver]
             every = max(1, int(round(0.1 / float(run.traj.t[1] - run.traj.t[0]))))
+            wide = layout == 'ball_top'  # drawn under, wider, so that overlaps show
             for i in range(3):
                 b = run.result.b[:, i]
-                ax.plot(b[:, 0], b[:, 1], styles[layout], color=colours[i], lw=1.0,
+                ax.plot(b[:, 0], b[:, 1], styles[layout], color=colours[i],
+                        lw=3.0 if wide else 1.0, alpha=0.45 if wide else 1.0,
                         label=f'AGV {i + 1}, {layout}')
-                ax.plot(b[::every, 0], b[::every, 1], '.', color=colours[i], ms=3)
+                ax.plot(b[::every, 0], b[::every, 1], 'x' if wide else '.', color=colours[i],
+                        ms=4 if wide else 3)
         ax.set_xlabel('x (n1) [m]')
         ax.set_ylabel('y (n2) [m]')
         ax.set_aspect('equal', adjustable='datalim')
