@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from agvpm_bringup.governor import GovernorParams
-from agvpm_dynamics._config import load_yaml, parameters, section
+from agvpm_dynamics.paramfile import load_yaml, parameters, section
 from agvpm_dynamics.chain import SECTIONS as CHAIN_SECTIONS
 from agvpm_dynamics.chain import ChainConfig, ChainStepper
 from agvpm_kinematics import WorkspaceLimits

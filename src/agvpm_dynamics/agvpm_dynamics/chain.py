@@ -37,7 +37,7 @@ from agvpm_agv import (
     agv_ik,
     agv_inverse_dynamics,
 )
-from agvpm_dynamics._config import check_keys, load_yaml, parameters, section
+from agvpm_dynamics.paramfile import check_keys, load_yaml, parameters, section
 from agvpm_dynamics.params import DynamicsLimits, PlatformParams
 from agvpm_dynamics.platform import LegForces, platform_inverse_dynamics
 from agvpm_kinematics import Mechanism, PlatformIK, platform_ik

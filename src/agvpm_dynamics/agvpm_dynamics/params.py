@@ -16,7 +16,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from agvpm_dynamics._config import check_keys, load_yaml, section
+from agvpm_dynamics.paramfile import check_keys, load_yaml, section
 
 #: Paper section 4: platform radius [m], thickness [m] and mass [kg].
 PAPER_PLATFORM_RADIUS = 0.06
