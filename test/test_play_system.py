@@ -146,3 +146,37 @@ def test_recorders_own_bag_replays_byte_for_byte(procs: Procs, tmp_path: pathlib
     _, err = player.communicate(timeout=90)
     assert player.returncode == 0, err
     assert [d for _t, d in receiver_output(got)] == recorded
+
+
+def test_space_pauses_and_resumes_on_a_terminal(tmp_path: pathlib.Path) -> None:
+    import os
+    import pty
+
+    store = typestore()
+    bag = tmp_path / 'pause'
+    write_rosbags_bag(bag, [('/platform/command', 'agvpm_msgs/msg/PlatformCommand',
+                             T0 + i * 10_000_000, platform_command(store, float(i)))
+                            for i in range(100)], store)  # 1 s of commands
+    master, slave = pty.openpty()
+    player = subprocess.Popen([sys.executable, '-m', 'agvpm_bringup.tools.play', str(bag),
+                               '--wait-subscribers', '0'], stdin=slave,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    os.close(slave)
+    try:
+        assert player.stderr is not None
+        assert 'space pauses' in player.stderr.readline()  # playing now
+        start = time.monotonic()
+        time.sleep(0.3)
+        os.write(master, b' ')
+        time.sleep(2.0)
+        os.write(master, b' ')
+        _, err = player.communicate(timeout=60)
+    finally:
+        os.close(master)
+        if player.poll() is None:
+            player.kill()
+    elapsed = time.monotonic() - start
+    assert player.returncode == 0, err
+    assert '[paused]' in err and '[running]' in err
+    assert 'published 100 messages' in err
+    assert elapsed > 2.5  # paused 2 s inside a 1 s bag: it cannot have ended earlier

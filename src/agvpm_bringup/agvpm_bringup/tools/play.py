@@ -353,6 +353,10 @@ def main(argv: list[str] | None = None) -> int:
         player = Player(node, bag, topics, rate=args.rate, start_offset=args.start_offset,
                         loop=args.loop, clock_hz=args.clock, restamp=args.restamp)
         player.wait_for_subscribers(args.wait_subscribers)
+        if player.keyboard.enabled:
+            print(f'agvpm play: playing {bag.path} ({sum(t.count for t in topics)} messages, '
+                  f'{(bag.end_ns - bag.start_ns) * 1e-9:.1f} s); space pauses and resumes',
+                  file=sys.stderr, flush=True)
         player.run()
         player.drain()
     except (KeyboardInterrupt, ExternalShutdownException):
