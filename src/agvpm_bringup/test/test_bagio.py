@@ -357,3 +357,36 @@ def test_writer_refuses_a_non_empty_directory(tmp_path: pathlib.Path) -> None:
     with pytest.raises(BagError, match='not an empty directory'):
         BagWriter(tmp_path / 'x')
     shutil.rmtree(tmp_path / 'x')
+
+
+def test_killed_split_bag_is_detected_and_recovered(tmp_path: pathlib.Path) -> None:
+    rng = np.random.default_rng(6)
+    bag = tmp_path / 'killed'
+    writer = BagWriter(bag, split_size=20_000, chunk_bytes=4_000, fsync=False)
+    topic = writer.add_topic(_topic('/platform/pose', TYPES[5]))
+    store = _store()
+    t = store.types
+    written = []
+    for i in range(2500):
+        msg = t['geometry_msgs/msg/PoseStamped'](
+            header=t['std_msgs/msg/Header'](stamp=t['builtin_interfaces/msg/Time'](
+                sec=i, nanosec=0), frame_id='world'),
+            pose=t['geometry_msgs/msg/Pose'](
+                position=t['geometry_msgs/msg/Point'](x=float(rng.normal()), y=0.0, z=0.0),
+                orientation=t['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0)))
+        data = bytes(store.serialize_cdr(msg, TYPES[5]))
+        writer.write(topic, 1_000 + i, 1_000 + i, data)
+        written.append(data)
+    # "killed": the open file has no summary, metadata.yaml is the one of the last split
+    n_files = len(writer.files)
+    assert n_files >= 3
+    on_disk = sum(f.count for f in writer.files[:-1])
+    with pytest.raises(BagError, match=f'does not list killed_{n_files - 1}.mcap.*recover'):
+        Bag(bag)
+    results = recover(bag)
+    assert [r.recovered for r in results] == [False] * (n_files - 1) + [True]
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        got = [bytes(raw) for _c, _t, raw in reader.messages()]
+    # the closed files whole, and from the open one the chunks that had been flushed
+    assert len(got) >= on_disk and got == written[:len(got)]
+    assert len(got) > on_disk or results[-1].messages == 0

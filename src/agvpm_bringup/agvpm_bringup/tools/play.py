@@ -104,10 +104,11 @@ def plan(bag: Bag, topics: list[str] | None, remaps: dict[str, str]) -> list[Pla
         meta = info.meta
         if info.conflict:
             raise BagError(f'{bag.path}: {name} {info.conflict}')
-        expected = DEFAULT_TOPICS.get(name)
-        if topics is None and expected and meta.type != expected:
+        target = remaps.get(name, name)
+        expected = DEFAULT_TOPICS.get(target)
+        if expected and meta.type != expected:
             raise BagError(f'{bag.path}: wrong type: {name} is {meta.type or "untyped"} in the '
-                           f'bag, the suite expects {expected}')
+                           f'bag, the suite expects {expected} on {target}')
         if meta.encoding != 'cdr':
             raise BagError(f'{bag.path}: {name} is encoded as {meta.encoding!r}, not cdr')
         try:
@@ -129,7 +130,7 @@ def plan(bag: Bag, topics: list[str] | None, remaps: dict[str, str]) -> list[Pla
             print(f'agvpm play: warning: {name}: no ros2msg definition recorded; assuming it '
                   f'matches the installed {meta.type}', file=sys.stderr)
         fields = cls.get_fields_and_field_types()
-        out.append(PlayTopic(name, remaps.get(name, name), meta.type, cls, meta.qos,
+        out.append(PlayTopic(name, target, meta.type, cls, meta.qos,
                              info.count, next(iter(fields.values()), '') == 'std_msgs/Header'))
     if sum(t.count for t in out) == 0:
         raise BagError(f'{bag.path}: no messages on {", ".join(t.topic for t in out)}')

@@ -262,7 +262,8 @@ def read_file_info(path: pathlib.Path, allow_truncated: bool = False) -> FileInf
                     _rosbag2_record(res.metadata), problem=res.stopped or problem)
 
 
-def _numeric_suffix(path: pathlib.Path) -> tuple[int, str]:
+def file_order(path: pathlib.Path) -> tuple[int, str]:
+    """Sort key of a bag's storage files: the number of ``<name>_<i>.mcap``, then the name."""
     match = re.search(r'_(\d+)\.mcap$', path.name)
     return (int(match.group(1)) if match else -1, path.name)
 
@@ -296,8 +297,14 @@ def bag_files(path: pathlib.Path) -> tuple[list[pathlib.Path], dict[str, Any] | 
                            + ', '.join(missing))
         if not files:
             raise BagError(f'{path}: metadata.yaml names no storage file')
+        # A split bag whose recorder was killed: metadata.yaml of the last split, and a newer
+        # file it does not list.
+        unlisted = sorted({p.name for p in path.glob('*.mcap')} - {f.name for f in files})
+        if unlisted:
+            raise BagError(f'{path}: metadata.yaml does not list {", ".join(unlisted)} (the '
+                           f'recorder did not finish); run: agvpm bag recover {path}')
         return files, info
-    files = sorted(path.glob('*.mcap'), key=_numeric_suffix)
+    files = sorted(path.glob('*.mcap'), key=file_order)
     if not files:
         if list(path.glob('*.db3')):
             raise BagError(f'{path}: an sqlite3 (.db3) bag; only MCAP storage is supported')

@@ -19,7 +19,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 from agvpm_bringup.tools.bagio import metadata as md
 from agvpm_bringup.tools.bagio.errors import BagError
 from agvpm_bringup.tools.bagio.reader import (
-    FileInfo, _numeric_suffix, normal_type_name, read_file_info, scan)
+    FileInfo, file_order, normal_type_name, read_file_info, scan)
 from agvpm_bringup.tools.bagio.qos import parse_profiles
 
 BACKUP_SUFFIX = '.truncated'
@@ -133,7 +133,7 @@ def recover_file(path: pathlib.Path) -> FileRecovery:
 
 def rebuild_metadata(directory: pathlib.Path) -> dict[str, object]:
     """Write ``metadata.yaml`` of a bag directory from the summaries of its ``.mcap`` files."""
-    files = sorted(directory.glob('*.mcap'), key=_numeric_suffix)
+    files = sorted(directory.glob('*.mcap'), key=file_order)
     if not files:
         raise BagError(f'{directory}: no .mcap file')
     infos = [read_file_info(p) for p in files]
@@ -163,7 +163,7 @@ def recover(path: str | os.PathLike[str]) -> list[FileRecovery]:
         if (directory / md.METADATA_FILE).exists():
             rebuild_metadata(directory)
         return results
-    files = sorted(path.glob('*.mcap'), key=_numeric_suffix)
+    files = sorted(path.glob('*.mcap'), key=file_order)
     if not files:
         raise BagError(f'{path}: no .mcap file to recover')
     results = [recover_file(p) for p in files]
