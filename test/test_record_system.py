@@ -1,6 +1,6 @@
 """System tests of ``agvpm record``: the real recorder process records real publisher processes;
-the bag is then read with the independent readers (``rosbags.highlevel.AnyReader`` and the
-``mcap`` library's reader)."""
+the bag is then read with the independent readers (``rosbags.highlevel.AnyReader``, the
+``mcap`` library's reader, and Foxglove's ``mcap-ros2-support`` decoder)."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ import time
 import pytest
 import yaml
 from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2.metadata import parse_qos
 from test_bag_support import INDEXED_PUBLISHER, stop, typestore
@@ -147,6 +148,15 @@ def test_recorded_bag_is_complete_for_rosbags_and_mcap(procs: Procs,
             assert message.log_time >= message.publish_time
         (meta,) = [m for m in reader.iter_metadata() if m.name == 'rosbag2']
         assert yaml.safe_load(meta.metadata['serialized_metadata'])['version'] == 9
+    # Foxglove's own ros2msg parser and CDR decoder (mcap-ros2-support) reads every message
+    with open(bag / 'bag_0.mcap', 'rb') as f:
+        decoded = dict.fromkeys(SAMPLES, 0)
+        for _s, channel, _m, msg in make_reader(
+                f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            _, _, path, value = SAMPLES[channel.topic]
+            assert _field(msg, path) == value
+            decoded[channel.topic] += 1
+    assert decoded == dict.fromkeys(SAMPLES, N)
 
     info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert info['version'] == 9 and info['storage_identifier'] == 'mcap'
