@@ -180,3 +180,32 @@ def test_space_pauses_and_resumes_on_a_terminal(tmp_path: pathlib.Path) -> None:
     assert '[paused]' in err and '[running]' in err
     assert 'published 100 messages' in err
     assert elapsed > 2.5  # paused 2 s inside a 1 s bag: it cannot have ended earlier
+
+
+def test_foxglove_written_mcap_file_replays(procs: Procs, tmp_path: pathlib.Path) -> None:
+    """A bare .mcap from Foxglove's ROS 2 writer (mcap-ros2-support): no metadata.yaml, no
+    QoS metadata, messages encoded by Foxglove's CDR encoder from dicts."""
+    from mcap_ros2.writer import Writer as Ros2Writer
+
+    store = typestore()
+    text, _ = store.generate_msgdef('geometry_msgs/msg/PoseStamped', ros_version=2)
+    path = tmp_path / 'foxglove.mcap'
+    n = 25
+    with open(path, 'wb') as f:
+        writer = Ros2Writer(f)
+        schema = writer.register_msgdef('geometry_msgs/msg/PoseStamped', text)
+        for i in range(n):
+            writer.write_message('/platform/pose', schema, {
+                'header': {'stamp': {'sec': 1, 'nanosec': i}, 'frame_id': 'world'},
+                'pose': {'position': {'x': float(i), 'y': 0.0, 'z': 0.2},
+                         'orientation': {'x': 0.0, 'y': 0.0, 'z': 0.0, 'w': 1.0}}},
+                log_time=T0 + i * 10_000_000, publish_time=T0 + i * 10_000_000)
+        writer.finish()
+    got = start_receiver(procs, '/platform/pose', 'geometry_msgs/msg/PoseStamped', n)
+    player = _play(procs, str(path))
+    _, err = player.communicate(timeout=90)
+    assert player.returncode == 0, err
+    poses = [store.deserialize_cdr(d, 'geometry_msgs/msg/PoseStamped')
+             for _t, d in receiver_output(got)]
+    assert [(p.pose.position.x, p.header.stamp.nanosec) for p in poses] == \
+        [(float(i), i) for i in range(n)]
