@@ -33,6 +33,8 @@ setup(
             'record = agvpm_bringup.tools.record:main',
             'play = agvpm_bringup.tools.play:main',
             'bag = agvpm_bringup.tools.bag:main',
+            'analyze = agvpm_bringup.tools.analyze:main',
+            'make_bags = agvpm_bringup.tools.make_bags:main',
         ],
     },
 )
