@@ -35,6 +35,7 @@ setup(
             'bag = agvpm_bringup.tools.bag:main',
             'analyze = agvpm_bringup.tools.analyze:main',
             'make_bags = agvpm_bringup.tools.make_bags:main',
+            'plot = agvpm_bringup.tools.plot:main',
         ],
     },
 )
