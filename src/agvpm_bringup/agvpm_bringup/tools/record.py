@@ -146,11 +146,6 @@ class Recorder:
         offers = [p.qos_profile for p in publishers if p.topic_type == type_name]
         type_hash = next((str(p.topic_type_hash) for p in publishers
                           if p.topic_type == type_name and str(p.topic_type_hash)), '')
-        topic_id = self.writer.add_topic(TopicMeta(
-            name, type_name, definition, [profile_dict(p) for p in offers],
-            type_hash or msgdef.type_hash(type_name)))
-        fields = cls.get_fields_and_field_types()
-        has_header = next(iter(fields.values()), '') == 'std_msgs/Header'
         try:
             sub = self.node.create_subscription(cls, name, _ignore, request_qos(offers),
                                                 raw=True)
@@ -158,6 +153,11 @@ class Recorder:
             log.error(f'not recording {name}: cannot subscribe ({exc})')
             self.skipped.add(name)
             return
+        topic_id = self.writer.add_topic(TopicMeta(
+            name, type_name, definition, [profile_dict(p) for p in offers],
+            type_hash or msgdef.type_hash(type_name)))
+        fields = cls.get_fields_and_field_types()
+        has_header = next(iter(fields.values()), '') == 'std_msgs/Header'
         self.recorded.append(_Recorded(name, topic_id, cls, sub, has_header))
         self._wait_set = None
         log.info(f'recording {name} [{type_name}]')
