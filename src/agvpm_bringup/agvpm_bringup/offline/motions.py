@@ -234,9 +234,13 @@ SAMPLES = (
                  "the paper's maneuver 1 (section 4.1): translation by (1, 1, 0.04) m, 1-3 s"),
     SampleMotion('paper_maneuver_2', lambda m, r: paper_maneuver_2(m, rate_hz=r),
                  "the paper's maneuver 2 (section 4.2): rotation by 22.9 deg about n3, 1-3 s"),
-    SampleMotion('takeoff_roll', takeoff_roll, (takeoff_roll.__doc__ or '').split('\n')[0]),
+    SampleMotion('takeoff_roll', takeoff_roll,
+                 'take-off roll: 3 m surge (1.2 m/s peak), 8 deg pitch-up and 10 mm lift while '
+                 'rolling, level again at rest; 12 s'),
     SampleMotion('coordinated_turn', coordinated_turn,
-                 (coordinated_turn.__doc__ or '').split('\n')[0]),
+                 'coordinated left turn: quarter circle of 1.2 m radius, heading along the path '
+                 '(90 deg yaw), 10 deg bank; 12 s'),
     SampleMotion('approach_turbulence', approach_turbulence,
-                 (approach_turbulence.__doc__ or '').split('\n')[0]),
+                 'approach in turbulence: 0.5 m/s drift, 10 mm descent, seeded 1-4 Hz noise in '
+                 'heave, sway, roll and pitch; 16 s'),
 )
