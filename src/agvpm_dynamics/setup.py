@@ -23,7 +23,7 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'agvpm_paper = agvpm_dynamics.paper:main',
+            'paper = agvpm_dynamics.paper:main',
         ],
     },
 )
