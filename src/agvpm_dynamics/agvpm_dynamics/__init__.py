@@ -9,7 +9,7 @@ matplotlib only by the paper reproduction's plotting. No ROS imports.
   :class:`ChainStepper` -> :class:`ChainResult` (platform IK, platform ID, AGV IK, AGV ID,
   limit flags).
 * :mod:`agvpm_dynamics.paper`: the paper's Figures 7-12 and quoted values
-  (console script ``agvpm_paper``).
+  (console script ``agvpm paper``).
 """
 
 from .chain import ChainConfig, ChainFlags, ChainResult, ChainStepper, solve_trajectory
