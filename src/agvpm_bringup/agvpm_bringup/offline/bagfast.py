@@ -103,7 +103,8 @@ def _channel_rows(f: Any, info: FileInfo, channel_ids: set[int], summary: Any,
                   counts: dict[int, int]
                   ) -> tuple[list[NDArray[np.int64]], list[NDArray[np.int64]],
                              list[tuple[NDArray[np.intp], NDArray[np.uint8]]], int] | None:
-    """Rows of the channels' messages via the message indexes; None without indexes."""
+    """Rows of the channels' messages via the message indexes; None when the indexes do not
+    account for every message of the channels (no indexes, or messages outside chunks)."""
     times: list[NDArray[np.int64]] = []
     pub_times: list[NDArray[np.int64]] = []
     groups: list[tuple[NDArray[np.intp], NDArray[np.uint8]]] = []
@@ -173,10 +174,8 @@ def _channel_rows(f: Any, info: FileInfo, channel_ids: set[int], summary: Any,
                 rows = chunk[starts[:, None] + np.arange(int(length))]
             groups.append((total + sel, np.array(rows)))
         total += offsets.size
-    for cid, n in found.items():
-        if cid in counts and counts[cid] != n:
-            raise BagError(f'{info.path}: message indexes list {n} messages of channel {cid}, '
-                           f'the statistics {counts[cid]}')
+    if any(counts.get(cid, n) != n for cid, n in found.items()):
+        return None  # messages outside chunks, or indexes that miss some: read linearly
     return times, pub_times, groups, total
 
 
