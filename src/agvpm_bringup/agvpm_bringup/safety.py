@@ -1,30 +1,65 @@
-"""One executed sample of the chain, and whether it is safe to execute.
+"""One executed sample of the chain, whether it is safe to execute, and the final limiter.
 
 :func:`solve` runs the library chain for one :class:`~agvpm_bringup.governor.PlatformMotion`
 and flattens the result into :class:`ChainOutputs` (per-AGV arrays, batch of one).
+:func:`fork` copies a streaming chain so that a sample can be tried without advancing the
+real one (a refused sample must leave no trace in the steer history).
 :func:`assess` says why a sample must not be executed (the first violated limit, as a code
-and a sentence), :meth:`ChainOutputs.warning` when a margin is small. Pure numpy.
+and a sentence), :meth:`ChainOutputs.warning` when a margin is small.
+
+:class:`SetpointLimiter` is the last stage before the AGV setpoints are published. It keeps,
+per AGV, the last published wheel state and checks the next sample against
+:class:`SetpointLimits` (:meth:`SetpointLimiter.problem`): steer rate and its change within
+the steer rate and acceleration limits, heading change reachable from the last heading and
+steer rate under the steer acceleration limit, drive (wheel) acceleration and its change
+within the acceleration limit and the jerk limit, drive rate change reachable under the jerk
+limit, AGV position change consistent with the two velocities. A sample that passes is
+published unchanged (TRACK mode: bit-identical to the library); in TRACK mode a sample that
+does not is refused (code ``setpoint_jump``), in the governor's own modes (brake, hold,
+blend) it is replaced by the nearest reachable wheel motion (:meth:`SetpointLimiter.limit`):
+the heading follows the library's at the steer limits, the drive rate follows the
+projection of the library's b_dot on that heading at the acceleration and jerk limits. The
+setpoint's position stays the library's b_i (the platform's plan); the AGV driver's position
+feedback closes the gap left by a limited sample.
+
+:class:`Supervisor` makes every decision of the controller node from arrays (validation,
+governor, chain on a copy, limits, limiter, status), so that the node only converts
+messages and publishes.
+
+One exception, in TRACK mode only: when the last published setpoint was at rest
+(``|b_dot| < agv.hold_speed``, heading held), the heading of the next one may differ from
+it by any angle, and its drive rate need only start from rest -- the AGV starts from rest in
+a direction its wheels do not point to yet and steers in place first (the library's held
+heading at the first motion). A streaming controller cannot know that direction earlier
+without delaying the command stream, and TRACK mode is the library's output unchanged.
+
+Pure numpy.
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import enum
 import math
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
 
+from agvpm_agv import AgvMotion, agv_inverse_dynamics
 from agvpm_bringup.config import SuiteConfig
-from agvpm_bringup.governor import PlatformMotion
+from agvpm_bringup.governor import Governor, Mode, PlatformMotion, validate_command
 from agvpm_dynamics.chain import ChainFlags, ChainStepper
 from agvpm_kinematics import WorkspaceLimits, workspace_check
+from agvpm_kinematics.rotation import normalize_quat
 from agvpm_kinematics.workspace import WorkspaceCheck
 
 FloatArray = NDArray[np.float64]
 
-#: chain flag -> (status code, sentence); the order is the order of precedence
-_FLAG_REASONS = {
-    'unreachable': ('unreachable', 'the platform pose is out of reach of leg(s) {legs}'),
+#: chain flag -> (status code, sentence); the order is the order of precedence (after
+#: ``unreachable`` come the workspace limits, see :func:`assess`)
+_FLAG_REASONS: dict[str, tuple[str, str]] = {
     'ill_conditioned': ('ill_conditioned', 'the leg forces are ill-conditioned (singular pose)'),
     'lift_off': ('lift_off', 'leg(s) {legs} would lift off their AGVs'),
     'friction_exceeded': ('friction_limit',
@@ -91,8 +126,15 @@ class ChainOutputs:
         return None
 
 
+def fork(stepper: ChainStepper) -> ChainStepper:
+    """An independent copy of a streaming chain (its steer history), sharing the config."""
+    config = stepper.config
+    memo = {id(config): config, id(config.agv): config.agv}
+    return copy.deepcopy(stepper, memo)
+
+
 def solve(stepper: ChainStepper, m: PlatformMotion, workspace: WorkspaceLimits) -> ChainOutputs:
-    """Run the chain for one sample, check the workspace, flatten the result."""
+    """Run the chain for one sample (advancing ``stepper``), check the workspace, flatten."""
     res = stepper.step(m.t, m.q, m.R, m.v, m.w, m.a, m.alpha, m.jerk, m.angular_jerk)
     ik, f, mo, tq = res.ik, res.forces, res.motion, res.torques
     assert ik.b_dot is not None and ik.b_ddot is not None
@@ -120,18 +162,574 @@ def _workspace_problem(ws: WorkspaceCheck, elevation: FloatArray) -> tuple[str, 
     return None
 
 
-def assess(out: ChainOutputs, config: SuiteConfig) -> tuple[str, str] | None:
-    """Why this sample must not be executed, as ``(code, reason)``; None when it is safe."""
+def _legs(value: NDArray[np.bool_]) -> str:
+    return ', '.join(str(i + 1) for i in np.flatnonzero(np.atleast_1d(value)))
+
+
+#: the flags of the platform and its legs (the rest are AGV actuator limits)
+PLATFORM_FLAGS = ('ill_conditioned', 'lift_off', 'friction_exceeded')
+
+
+def assess(out: ChainOutputs, config: SuiteConfig, actuators: bool = True
+           ) -> tuple[str, str] | None:
+    """Why this sample must not be executed, as ``(code, reason)``; None when it is safe.
+
+    Precedence: geometry before dynamics -- ``unreachable``, then the workspace limits
+    (``leg_angle_limit``, ``agv_clearance``), then the chain's other flags in the order of
+    ``_FLAG_REASONS`` (``ill_conditioned``, ``lift_off``, ``friction_limit``, the AGV limits),
+    then ``non_finite_result``. (Below the minimum leg angle the friction limit is usually
+    exceeded too; the leg angle is the cause.)
+
+    ``actuators`` False leaves out the AGV actuator limits (speed, acceleration, steer rate
+    and acceleration, torques): for the governor's own motions (brake, hold, blend), whose
+    setpoints the :class:`SetpointLimiter` keeps within the AGV limits, a refusal would only
+    make the motion harsher.
+    """
     flags = out.flags
-    for name, (code, text) in _FLAG_REASONS.items():
-        value = np.asarray(getattr(flags, name))
-        if value.any():
-            legs = ', '.join(str(i + 1) for i in np.flatnonzero(np.atleast_1d(value)))
-            mu = ', '.join(f'{v:.2f}' for v in out.mu[np.atleast_1d(value)]) \
-                if value.ndim else ''
-            return code, text.format(legs=legs, mu=mu, max_mu=config.chain.limits.max_mu)
+    unreachable = np.asarray(flags.unreachable)
+    if unreachable.any():
+        return ('unreachable',
+                f'the platform pose is out of reach of leg(s) {_legs(unreachable)}')
     if out.workspace_problem is not None:
         return out.workspace_problem
-    if not bool(flags.ok) or not out.all_finite():
+    for name, (code, text) in _FLAG_REASONS.items():
+        if not actuators and name not in PLATFORM_FLAGS:
+            continue
+        value = np.asarray(getattr(flags, name))
+        if value.any():
+            mu = ', '.join(f'{v:.2f}' for v in out.mu[np.atleast_1d(value)]) \
+                if value.ndim else ''
+            return code, text.format(legs=_legs(value), mu=mu,
+                                     max_mu=config.chain.limits.max_mu)
+    if not out.all_finite() or (actuators and not bool(flags.ok)):
         return 'non_finite_result', 'the chain gave a non-finite value for this command'
     return None
+
+
+def check_command(config: SuiteConfig, m: PlatformMotion,
+                  heading: FloatArray | None) -> tuple[str, str] | None:
+    """:func:`assess` of a command on its own (a fresh chain seeded with ``heading``).
+
+    While the governor blends, the executed motion is not the command; the command must
+    still be one the base could execute, or the blend would steer toward it.
+    """
+    return assess(solve(config.chain_stepper(heading), m, config.workspace), config)
+
+
+# -- the final setpoint limiter ---------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class SetpointLimits:
+    """Limits of the published AGV setpoint stream, one set for every AGV.
+
+    Parameters
+    ----------
+    max_steer_rate : float
+        ``agv_limits.max_steer_rate`` [rad/s].
+    max_steer_acceleration : float
+        ``agv_limits.max_steer_acceleration`` [rad/s^2]: bounds the change of steer rate
+        between setpoints and the heading change.
+    max_drive_rate : float
+        ``agv_limits.max_speed / agv.wheel_radius`` [rad/s].
+    max_drive_acceleration : float
+        ``agv_limits.max_acceleration / agv.wheel_radius`` [rad/s^2]: bounds the drive
+        acceleration and the change of drive rate.
+    max_drive_jerk : float
+        ``controller.max_agv_jerk / agv.wheel_radius`` [rad/s^3]: bounds the change of drive
+        acceleration between setpoints.
+    max_acceleration : float
+        ``agv_limits.max_acceleration`` [m/s^2]: bounds the AGV position change beyond the
+        velocities' (TRACK check).
+    rest_speed : float
+        ``agv.hold_speed`` [m/s]: a setpoint slower than this is at rest.
+    wheel_radius : float
+        ``agv.wheel_radius`` [m].
+    """
+
+    max_steer_rate: float
+    max_steer_acceleration: float
+    max_drive_rate: float
+    max_drive_acceleration: float
+    max_drive_jerk: float
+    max_acceleration: float
+    rest_speed: float
+    wheel_radius: float
+
+    @classmethod
+    def from_config(cls, config: SuiteConfig) -> SetpointLimits:
+        """The limits of a suite configuration (see the parameters)."""
+        lim, agv = config.chain.agv_limits, config.chain.agv
+        r = agv.wheel_radius
+        return cls(max_steer_rate=lim.max_steer_rate,
+                   max_steer_acceleration=lim.max_steer_acceleration,
+                   max_drive_rate=lim.max_speed / r,
+                   max_drive_acceleration=lim.max_acceleration / r,
+                   max_drive_jerk=config.governor.max_agv_jerk / r,
+                   max_acceleration=lim.max_acceleration, rest_speed=agv.hold_speed,
+                   wheel_radius=r)
+
+
+@dataclasses.dataclass(frozen=True)
+class WheelState:
+    """The last published setpoint of the three AGVs (shapes (3,) and (3, 3), world, SI).
+
+    Attributes
+    ----------
+    t : float
+        Time of the setpoint (command time base) [s].
+    steer_angle, steer_rate : ndarray, shape (3,)
+        REP 103 heading [rad] and its rate [rad/s].
+    drive_rate, drive_acceleration : ndarray, shape (3,)
+        theta_dot [rad/s], theta_ddot [rad/s^2].
+    b, b_dot : ndarray, shape (3, 3)
+        AGV reference point [m] and its velocity [m/s].
+    """
+
+    t: float
+    steer_angle: FloatArray
+    steer_rate: FloatArray
+    drive_rate: FloatArray
+    drive_acceleration: FloatArray
+    b: FloatArray
+    b_dot: FloatArray
+
+    @classmethod
+    def of(cls, out: ChainOutputs, t: float) -> WheelState:
+        """The wheel state of a published sample at time ``t`` [s]."""
+        return cls(float(t), out.steer_angle, out.steer_rate, out.drive_rate,
+                   out.drive_acceleration, out.b, out.b_dot)
+
+
+def reach_bound(limit: float, dt: float, change: FloatArray) -> FloatArray:
+    """Largest deviation of an integral from the trapezoid rule under a bounded derivative.
+
+    A signal x with |x_dot| <= ``limit`` that goes from x0 to x1 = x0 + ``change`` in ``dt``
+    has an integral within ``(x0 + x1) dt / 2 +- (limit^2 dt^2 - change^2) / (4 limit)``
+    (bang-bang); negative when ``|change| > limit dt`` (unreachable).
+
+    Parameters
+    ----------
+    limit : float
+        Bound of the derivative of x.
+    dt : float
+        Interval [s].
+    change : ndarray
+        x1 - x0.
+    """
+    return (limit * limit * dt * dt - change * change) / (4.0 * limit)
+
+
+def _approach(err: FloatArray, limit: float, dt: float) -> FloatArray:
+    """Rate toward a target at distance |err| that stops on it under |rate_dot| <= limit.
+
+    The braking parabola evaluated with the one-step lag of the sampled loop
+    (``v^2 / (2 limit) + v dt / 2 = |err|``), and never more than |err| / dt; signed as err.
+    """
+    e = np.abs(err)
+    rate = limit * (np.sqrt(0.25 * dt * dt + 2.0 * e / limit) - 0.5 * dt)
+    return np.sign(err) * np.minimum(rate, e / dt)
+
+
+class SetpointLimiter:
+    """The final per-AGV stage of the setpoint stream (see the module docstring).
+
+    Parameters
+    ----------
+    limits : SetpointLimits
+        Setpoint limits.
+    agv : agvpm_agv.AgvParams
+        For the torques of a limited sample (``agvpm_agv.agv_inverse_dynamics``).
+    """
+
+    #: relative and absolute slack of the checks (rounding of the library's own values)
+    SLACK = 1e-9
+
+    def __init__(self, limits: SetpointLimits, agv: object) -> None:
+        self.limits = limits
+        self.agv = agv
+        self.state: WheelState | None = None
+
+    def problem(self, out: ChainOutputs, t: float, presteer: bool = True
+                ) -> tuple[str, str] | None:
+        """``('setpoint_jump', reason)`` when ``out`` at ``t`` cannot follow the last setpoint.
+
+        ``presteer``: allow any heading change after a setpoint at rest (TRACK mode, see the
+        module docstring). The first setpoint ever must be at rest (steer and drive rates
+        below the limits' single step from rest).
+        """
+        lim = self.limits
+        prev = self.state
+        eps = self.SLACK
+        if prev is None:
+            moving = (np.abs(out.drive_rate) * lim.wheel_radius > lim.rest_speed) | (
+                np.abs(out.steer_rate) > eps)
+            if moving.any():
+                return ('setpoint_jump',
+                        f'AGV(s) {_legs(moving)}: the first setpoint is not at rest')
+            return None
+        dt = t - prev.t
+        if not dt > 0.0:
+            return 'setpoint_jump', f'setpoint time {t:.6f} s not after the last {prev.t:.6f} s'
+        a_s, j_d = lim.max_steer_acceleration, lim.max_drive_jerk
+        d_rate = out.steer_rate - prev.steer_rate
+        d_acc = out.drive_acceleration - prev.drive_acceleration
+        heading_off = out.steer_angle - prev.steer_angle - 0.5 * dt * (out.steer_rate
+                                                                       + prev.steer_rate)
+        drive_off = out.drive_rate - prev.drive_rate - 0.5 * dt * (out.drive_acceleration
+                                                                   + prev.drive_acceleration)
+        b_off = out.b - prev.b - 0.5 * dt * (out.b_dot + prev.b_dot)
+        heading_bad = np.abs(heading_off) > reach_bound(a_s, dt, d_rate) + eps * (
+            1 + np.abs(out.steer_angle))
+        drive_bad = np.abs(drive_off) > reach_bound(j_d, dt, d_acc) + eps * (
+            1 + np.abs(out.drive_rate))
+        if presteer:
+            # after a setpoint at rest the heading may step; the drive rate, the projection
+            # of a velocity below the hold speed on the heading left behind, then only has
+            # to start from rest
+            presteering = (np.abs(prev.drive_rate) * lim.wheel_radius < lim.rest_speed) & (
+                prev.steer_rate == 0.0)
+            heading_bad &= ~presteering
+            starting = np.abs(out.drive_rate) * lim.wheel_radius <= (
+                lim.rest_speed + lim.max_acceleration * dt) * (1 + eps)
+            drive_bad &= ~(presteering & starting)
+        checks = [
+            ('steer rate', np.abs(out.steer_rate) > lim.max_steer_rate * (1 + eps) + eps),
+            ('steer rate change', np.abs(d_rate) > a_s * dt * (1 + eps) + eps),
+            ('heading change', heading_bad),
+            ('drive rate', np.abs(out.drive_rate) > lim.max_drive_rate * (1 + eps) + eps),
+            ('drive acceleration', np.abs(out.drive_acceleration)
+             > lim.max_drive_acceleration * (1 + eps) + eps),
+            ('drive acceleration change', np.abs(d_acc) > j_d * dt * (1 + eps) + eps),
+            ('drive rate change', drive_bad),
+            ('position change', np.sqrt(np.sum(b_off[:, :2] ** 2, axis=-1))
+             > 0.25 * lim.max_acceleration * dt * dt + eps),
+        ]
+        for what, bad in checks:
+            if bad.any():
+                return ('setpoint_jump',
+                        f'AGV(s) {_legs(bad)}: the {what} from the last setpoint '
+                        f'{dt * 1e3:.1f} ms before exceeds the AGV limits')
+        return None
+
+    def limit(self, out: ChainOutputs, t: float) -> tuple[ChainOutputs, bool]:
+        """The sample to publish at ``t`` for ``out``, and whether it is ``out`` unchanged.
+
+        ``out`` itself when :meth:`problem` (without the presteer exception) finds nothing,
+        else the nearest wheel motion within the limits (see the module docstring). Call
+        :meth:`commit` with what is published.
+        """
+        prev = self.state
+        if prev is None or self.problem(out, t, presteer=False) is None:
+            return out, True
+        lim = self.limits
+        dt = t - prev.t
+        if not dt > 0.0:
+            return out, False
+        r = lim.wheel_radius
+        a_s = lim.max_steer_acceleration
+        # steer: second order, rate and acceleration limited, toward the library's heading
+        rate_goal = np.clip(out.steer_rate + _approach(out.steer_angle - prev.steer_angle,
+                                                       a_s, dt),
+                            -lim.max_steer_rate, lim.max_steer_rate)
+        steer_rate = prev.steer_rate + np.clip(rate_goal - prev.steer_rate, -a_s * dt, a_s * dt)
+        steer_acc = (steer_rate - prev.steer_rate) / dt
+        steer = prev.steer_angle + 0.5 * dt * (prev.steer_rate + steer_rate)
+        # drive: third order, toward the projection of b_dot on the published heading
+        u = np.stack([np.cos(steer), np.sin(steer), np.zeros(3)], axis=-1)
+        e = np.stack([-np.sin(steer), np.cos(steer), np.zeros(3)], axis=-1)
+        v_ref = np.clip(np.einsum('ij,ij->i', u, out.b_dot) / r,
+                        -lim.max_drive_rate, lim.max_drive_rate)
+        a_ref = np.clip(np.einsum('ij,ij->i', u, out.b_ddot) / r,
+                        -lim.max_drive_acceleration, lim.max_drive_acceleration)
+        j_d, a_d = lim.max_drive_jerk, lim.max_drive_acceleration
+        rel = prev.drive_acceleration - a_ref
+        # velocity error left once the relative acceleration is ramped out at the jerk limit
+        sigma = v_ref - prev.drive_rate - 0.5 * rel * np.abs(rel) / j_d
+        acc_goal = np.clip(a_ref + _approach(sigma, j_d, dt), -a_d, a_d)
+        drive_acc = prev.drive_acceleration + np.clip(acc_goal - prev.drive_acceleration,
+                                                      -j_d * dt, j_d * dt)
+        drive_rate = prev.drive_rate + 0.5 * dt * (prev.drive_acceleration + drive_acc)
+        b_dot = r * drive_rate[:, None] * u
+        b_ddot = r * (drive_acc[:, None] * u + (drive_rate * steer_rate)[:, None] * e)
+        motion = AgvMotion(steer_angle=steer, steer_rate=steer_rate,
+                           steer_acceleration=steer_acc, drive_rate=drive_rate,
+                           drive_acceleration=drive_acc, held=np.zeros(3, dtype=bool),
+                           reversed=np.zeros(3, dtype=bool))
+        torques = agv_inverse_dynamics(self.agv, motion, b_ddot, out.force)  # type: ignore[arg-type]
+        limited = dataclasses.replace(
+            out, b_dot=b_dot, b_ddot=b_ddot, steer_angle=steer, steer_rate=steer_rate,
+            steer_acceleration=steer_acc, drive_rate=drive_rate, drive_acceleration=drive_acc,
+            drive_torque=torques.drive_torque, steer_torque=torques.steer_torque)
+        return limited, False
+
+    def commit(self, out: ChainOutputs, t: float) -> None:
+        """``out`` was published at ``t`` [s]."""
+        self.state = WheelState.of(out, t)
+
+    @property
+    def at_rest(self) -> bool:
+        """True when the last published setpoint is at rest (or none was published)."""
+        s = self.state
+        if s is None:
+            return True
+        return bool(np.all(s.drive_rate == 0.0) and np.all(s.steer_rate == 0.0)
+                    and np.all(s.drive_acceleration == 0.0))
+
+
+# -- the controller's decisions, without ROS --------------------------------------------------
+
+class State(enum.IntEnum):
+    """Controller state; the values are those of ``agvpm_msgs/MotionBaseStatus``."""
+
+    OK = 0
+    LIMITED = 1
+    REJECTED = 2
+    STOPPED = 3
+    FAULT = 4
+
+
+class SetpointMode(enum.IntEnum):
+    """Setpoint mode; the values are those of ``agvpm_msgs/AgvSetpoint.MODE_*``."""
+
+    TRACK = 0
+    HOLD = 1
+    STOP = 2
+
+
+@dataclasses.dataclass(frozen=True)
+class Outcome:
+    """What the controller publishes after one input.
+
+    Attributes
+    ----------
+    sample : ChainOutputs or None
+        Setpoints, torques and leg loads to publish (None: none).
+    t : float
+        Time of the sample, command time base [s].
+    from_command : bool
+        The sample was made for the command just received (stamp it with the command's
+        stamp); else on the tick (stamp it ``t``).
+    mode : SetpointMode
+        Mode of the setpoints.
+    status : bool
+        Publish ``/platform/status`` now.
+    """
+
+    sample: ChainOutputs | None = None
+    t: float = 0.0
+    from_command: bool = False
+    mode: SetpointMode = SetpointMode.HOLD
+    status: bool = False
+
+
+_NOTHING = Outcome()
+_STATUS = Outcome(status=True)
+
+
+class Supervisor:
+    """The controller node's decisions: validation, chain, limits, governor, limiter, status.
+
+    The node feeds it messages as arrays and publishes the :class:`Outcome`; everything here
+    is pure and deterministic given the inputs (wall-clock times are passed in).
+
+    Parameters
+    ----------
+    config : SuiteConfig
+        The suite configuration.
+    tick_rate : float
+        Rate of :meth:`tick` [Hz].
+
+    Attributes
+    ----------
+    heading_seed : ndarray, shape (3,)
+        Wheel headings (REP 103) [rad] assumed before the first command; the node sets it
+        from the drivers' joint states. Read when the chain is made (first command).
+    state, code, reason
+        Current status (:class:`State`, machine code, sentence).
+    received, rejected : int
+        Commands received and refused since the start.
+    """
+
+    def __init__(self, config: SuiteConfig, tick_rate: float = 100.0) -> None:
+        self.config = config
+        self.tick_rate = float(tick_rate)
+        self.governor = Governor(config.governor)
+        self.limiter = SetpointLimiter(SetpointLimits.from_config(config), config.chain.agv)
+        self.stepper: ChainStepper | None = None
+        self.heading_seed: FloatArray = np.zeros(3)
+        self.state = State.OK
+        self.code = ''
+        self.reason = 'waiting for the first command'
+        self.received = 0
+        self.rejected = 0
+        self.last_stamp_ns: int | None = None
+        self.last_outputs: ChainOutputs | None = None
+        self.last_command_wall = -math.inf
+        self.last_tick_wall: float | None = None
+        self.hold_ticks = 0
+        self.log: list[tuple[str, str]] = []  # (level, text) for the node to log; drained
+
+    # -- status -----------------------------------------------------------------------------
+    def _set(self, state: State, code: str, reason: str) -> None:
+        self.state, self.code, self.reason = state, code, reason
+
+    def _refuse(self, code: str, reason: str) -> Outcome:
+        self.rejected += 1
+        if self.code != code:
+            self.log.append(('warn', f'command refused ({code}): {reason}'))
+        self.governor.refuse()
+        self._set(State.REJECTED, code, reason)
+        return _STATUS
+
+    def internal_error(self, exc: BaseException) -> Outcome:
+        """An unexpected error while handling an input: refuse (soft stop)."""
+        return self._refuse('internal_error', repr(exc))
+
+    def chain(self) -> ChainStepper:
+        """The streaming chain, made at first use from :attr:`heading_seed`."""
+        if self.stepper is None:
+            self.stepper = self.config.chain_stepper(np.array(self.heading_seed, dtype=float))
+        return self.stepper
+
+    # -- inputs -----------------------------------------------------------------------------
+    def command(self, stamp_ns: int, q: FloatArray, quat: FloatArray, vectors: FloatArray,
+                motion: Callable[[FloatArray], PlatformMotion], wall: float) -> Outcome:
+        """A platform command (or pose) arrived at wall time ``wall`` [s].
+
+        Parameters
+        ----------
+        stamp_ns : int
+            Its stamp [ns].
+        q, quat, vectors
+            Its raw content, see :func:`agvpm_bringup.governor.validate_command`.
+        motion : callable
+            Unit quaternion (4,) -> the command as a :class:`PlatformMotion` (called only
+            for a valid command).
+        wall : float
+            Monotonic wall time of the arrival [s] (command timeout).
+        """
+        self.received += 1
+        self.last_command_wall = wall
+        problem = validate_command(stamp_ns, self.last_stamp_ns, q, quat, vectors,
+                                   self.config.governor.quaternion_tolerance)
+        if problem is not None:
+            return self._refuse(*problem)
+        self.last_stamp_ns = stamp_ns
+        return self._execute(motion(normalize_quat(quat)))
+
+    def _execute(self, cmd: PlatformMotion) -> Outcome:
+        gov = self.governor
+        problem = gov.gap_problem(cmd)
+        if problem is not None:
+            return self._refuse(*problem)
+        motion = gov.on_command(cmd)
+        if motion is None:
+            # stop requested, still braking, or older than the executed motion: the
+            # command is noted but not executed
+            if gov.stop_requested:
+                self._set(State.STOPPED, 'stop_requested',
+                          'stop requested: commands are ignored until /platform/resume')
+            return _STATUS
+        track = motion is cmd  # else a blend (or the rest sample that starts one)
+        if not track:
+            problem = check_command(self.config, cmd, self.chain().heading)
+            if problem is not None:
+                return self._refuse(*problem)
+        trial = fork(self.chain())
+        out = solve(trial, motion, self.config.workspace)
+        problem = assess(out, self.config, actuators=track)
+        if problem is None and track:
+            problem = self.limiter.problem(out, motion.t)
+            if problem is not None and gov.mode == Mode.BLEND:
+                # the converged blend's switch to TRACK would make the setpoints jump: the
+                # blend goes on
+                motion = gov.fallback()
+                assert motion is not None
+                track = False
+                trial = fork(self.chain())
+                out = solve(trial, motion, self.config.workspace)
+                problem = assess(out, self.config, actuators=False)
+        if problem is not None:
+            return self._refuse(*problem)
+        published, _ = (out, True) if track else self.limiter.limit(out, motion.t)
+        if not published.all_finite():
+            return self._refuse('non_finite_result', 'a limited setpoint was not finite')
+        self.stepper = trial
+        gov.accepted(motion)
+        self._published(published, motion.t)
+        if gov.mode == Mode.BLEND:
+            self._set(State.LIMITED, 'blending', 'blending back into the command stream')
+        else:
+            warn = out.warning(self.config)
+            self._set(State.OK, '', '') if warn is None else self._set(State.LIMITED, *warn)
+        return Outcome(published, motion.t, True, SetpointMode.TRACK, True)
+
+    def _published(self, out: ChainOutputs, t: float) -> None:
+        self.limiter.commit(out, t)
+        self.last_outputs = out
+
+    def stop(self) -> None:
+        """``/platform/stop``: soft stop, commands ignored until :meth:`resume`."""
+        self.governor.request_stop()
+        self._set(State.STOPPED, 'stop_requested',
+                  'stop requested: soft stop, commands ignored until /platform/resume')
+
+    def resume(self) -> None:
+        """``/platform/resume``: the next command starts a blend from where the base is."""
+        self.governor.resume()
+        if self.state == State.STOPPED:
+            self._set(State.STOPPED, 'resume_requested',
+                      'resumed: the next command starts a blend from where the base is')
+
+    def tick(self, wall: float) -> Outcome:
+        """The periodic tick at monotonic wall time ``wall`` [s]: timeout, brake, hold."""
+        p = self.config.governor
+        period = 1.0 / self.tick_rate
+        elapsed = period if self.last_tick_wall is None else wall - self.last_tick_wall
+        self.last_tick_wall = wall
+        # A tick that runs late (the process was starved) may find commands still queued
+        # behind it: it does not judge the silence; the next, timely tick does.
+        late = elapsed > max(3.0 * period, 0.5 * p.command_timeout)
+        dt = min(max(elapsed, 0.1 * period), 0.1)  # the governor's time step [s]
+        gov = self.governor
+        if (gov.mode in (Mode.TRACK, Mode.BLEND) and not late
+                and wall - self.last_command_wall > p.command_timeout):
+            gov.timeout()
+            self._set(State.STOPPED, 'command_timeout',
+                      f'no command for {p.command_timeout:g} s: soft stop')
+            self.log.append(('warn', 'command timeout: soft stop'))
+        if gov.mode == Mode.BRAKE:
+            motion = gov.brake_step(dt)
+        elif gov.mode == Mode.HOLD:
+            motion = gov.hold_step(dt)
+            self.hold_ticks += 1
+            if (motion is not None and self.limiter.at_rest
+                    and self.hold_ticks % max(1, round(self.tick_rate / 10.0)) != 0):
+                gov.accepted(motion)  # at rest: keep the time, publish at 10 Hz only
+                return _NOTHING
+        else:
+            return _NOTHING
+        if motion is None:
+            return _NOTHING
+        trial = fork(self.chain())
+        out = solve(trial, motion, self.config.workspace)
+        if assess(out, self.config, actuators=False) is not None:
+            frozen = gov.freeze(motion.t)
+            if frozen is None:
+                return _NOTHING
+            motion = frozen
+            trial = fork(self.chain())
+            out = solve(trial, motion, self.config.workspace)
+            problem = assess(out, self.config, actuators=False)
+            if problem is not None:
+                # still the least bad thing to command: rest at a pose executed before
+                self.log.append(('error', f'holding at a pose that now fails: {problem[1]}'))
+        published, _ = self.limiter.limit(out, motion.t)
+        if not published.all_finite():
+            self.log.append(('error', 'internal: non-finite hold/brake sample withheld'))
+            return _NOTHING
+        self.stepper = trial
+        gov.accepted(motion)
+        self._published(published, motion.t)
+        mode = SetpointMode.STOP if self.state == State.STOPPED else SetpointMode.HOLD
+        return Outcome(published, motion.t, False, mode, True)

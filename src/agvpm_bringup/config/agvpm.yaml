@@ -42,17 +42,25 @@
       min_leg_angle_deg: 45.0     # smallest leg elevation above the floor (paper 4.1) [deg]
       min_agv_distance: 0.1       # smallest distance between two AGV reference points [m]
     controller:                   # agvpm_bringup.governor.GovernorParams
-      command_timeout: 0.25       # soft stop after no command for this long [s]
+      command_timeout: 0.25       # soft stop without a command this long; largest stamp step [s]
       quaternion_tolerance: 0.001 # refuse | |q| - 1 | above this; normalise below [-]
       stop_deceleration: 0.5      # soft stop, platform mass centre [m/s^2]
       stop_angular_deceleration: 2.0  # soft stop, platform rotation [rad/s^2]
-      blend_frequency: 6.0        # blend back into the command stream [rad/s]
+      stop_jerk: 20.0             # soft stop: rate of change of the acceleration [m/s^3]
+      stop_angular_jerk: 80.0     # soft stop: ... of the angular acceleration [rad/s^3]
+      blend_frequency: 6.0        # blend back into the command stream: triple pole [rad/s]
+      blend_max_speed: 0.2        # [m/s] relative to the command's
+      blend_max_angular_speed: 0.5  # [rad/s] relative to the command's
       blend_max_acceleration: 1.0 # [m/s^2] on top of the command's
       blend_max_angular_acceleration: 4.0  # [rad/s^2]
+      blend_max_jerk: 10.0        # [m/s^3] on top of the command's
+      blend_max_angular_jerk: 40.0  # [rad/s^3]
       blend_position_tolerance: 0.0002  # blend ends below these errors [m]
       blend_rotation_tolerance: 0.0002  # [rad]
       blend_velocity_tolerance: 0.002   # [m/s] and [rad/s]
-      max_step: 0.02              # integration step of the governor [s]
+      blend_acceleration_tolerance: 0.02  # [m/s^2] and [rad/s^2]
+      max_step: 0.002             # integration step of the brake and the blend [s]
+      max_agv_jerk: 100.0         # AGV setpoints: largest change of rolling acceleration [m/s^3]
     # node-specific parameters (each node reads its own)
     controller_rate_hz: 100.0     # controller: soft-stop / timeout loop [Hz]
     markers_rate_hz: 10.0         # controller: /platform/markers [Hz]

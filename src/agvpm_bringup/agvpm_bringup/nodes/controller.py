@@ -8,15 +8,21 @@ per AGV i, ``/agv<i>/setpoint``, ``/agv<i>/torque`` and ``/agv<i>/leg_load`` wit
 1 Hz and ``/platform/markers`` at ``markers_rate_hz``.
 
 A command that cannot be executed safely is refused with a reason on ``/platform/status``
-and ``/diagnostics``; the AGVs then brake smoothly (see :mod:`agvpm_bringup.governor`). The
-same happens on a command timeout and on ``/platform/stop``; ``/platform/resume`` blends
-back into the command stream. The node itself is thin: message to arrays, one call of the
-library chain (:class:`agvpm_dynamics.chain.ChainStepper`), arrays to messages.
+and ``/diagnostics`` (published at once when the reason changes, at most at 10 Hz); the AGVs
+then brake smoothly (see :mod:`agvpm_bringup.governor`). The same happens on a command
+timeout and on ``/platform/stop``; ``/platform/resume`` blends back into the command stream.
+Every AGV setpoint passes the final limiter of :mod:`agvpm_bringup.safety`: in TRACK mode a
+command whose setpoints would jump is refused, in the governor's own modes (brake, hold,
+blend) the setpoints are limited. Setpoints made on the controller's tick (brake, hold) are
+stamped in the command stream's time base, continuing it, so that the setpoint stream has
+one time base.
+
+The node is thin: messages to arrays, one call of :class:`agvpm_bringup.safety.Supervisor`
+(which holds every decision and the library chain), arrays to messages.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import sys
 import time
@@ -35,18 +41,13 @@ from visualization_msgs.msg import MarkerArray
 from agvpm_agv.nodes.common import run_node
 from agvpm_bringup import conversions as conv
 from agvpm_bringup.config import SuiteConfig
-from agvpm_bringup.nodes.params import declare_suite_parameters, parameter
-from agvpm_bringup.governor import Governor, Mode, PlatformMotion, validate_command
 from agvpm_bringup.nodes.markers import marker_array
+from agvpm_bringup.nodes.params import declare_suite_parameters, parameter
 from agvpm_bringup.pose_filter import PoseDifferentiator
-from agvpm_bringup.safety import assess, ChainOutputs, solve
-from agvpm_dynamics.chain import ChainStepper
-from agvpm_kinematics.rotation import normalize_quat
+from agvpm_bringup.safety import Outcome, Supervisor
 from agvpm_msgs.msg import AgvSetpoint, AgvTorque, LegLoad, MotionBaseStatus, PlatformCommand
 
-_MODE_TO_SETPOINT = {Mode.TRACK: AgvSetpoint.MODE_TRACK, Mode.BLEND: AgvSetpoint.MODE_TRACK,
-                     Mode.BRAKE: AgvSetpoint.MODE_HOLD, Mode.HOLD: AgvSetpoint.MODE_HOLD,
-                     Mode.IDLE: AgvSetpoint.MODE_HOLD}
+_LOG_LEVELS = ('info', 'warn', 'error')
 
 
 class Controller(Node):
@@ -70,22 +71,13 @@ class Controller(Node):
         if not (self.tick_rate > 0 and markers_rate > 0 and self.driver_timeout > 0):
             raise ValueError('controller_rate_hz, markers_rate_hz, driver_timeout must be > 0')
 
-        self.governor = Governor(self.config.governor)
-        self.stepper: ChainStepper | None = None  # made at the first command (see _seed)
-        self.driver_heading: list[float | None] = [None, None, None]
-        self.last_solved_t: float | None = None
-        self.hold_ticks = 0
+        self.sup = Supervisor(self.config, self.tick_rate)
+        self.sup.heading_seed = np.full(3, math.radians(self.initial_heading))
         self.pose_filter = PoseDifferentiator(self.config.governor.quaternion_tolerance)
-        self.last_stamp_ns: int | None = None
-        self.last_command_wall = time.monotonic()
-        self.last_outputs: ChainOutputs | None = None
-        self.received = 0
-        self.rejected = 0
-        self.state = MotionBaseStatus.OK
-        self.code = ''
-        self.reason = 'waiting for the first command'
         self.driver_seen = [-math.inf] * 3
         self.driver_fault_reported = [False] * 3
+        self.last_diagnostics = -math.inf
+        self.diagnostics_code: str | None = None
 
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         self.setpoint_pubs = [self.create_publisher(AgvSetpoint, f'/agv{i}/setpoint', qos)
@@ -130,177 +122,86 @@ class Controller(Node):
         except Exception as exc:  # noqa: BLE001
             self.get_logger().error(f'internal error, command refused: {exc!r}\n'
                                     + traceback.format_exc())
-            self.rejected += 1
-            self.governor.refuse()
-            self._set_status(MotionBaseStatus.REJECTED, 'internal_error', repr(exc))
-            self._publish_status(None)
+            try:
+                self._output(self.sup.internal_error(exc), None)
+            except Exception:  # noqa: BLE001 -- never let the controller die
+                self.get_logger().error('internal error while reporting an internal error\n'
+                                        + traceback.format_exc())
 
     def _on_command(self, msg: PlatformCommand) -> None:
-        self.received += 1
-        self.last_command_wall = time.monotonic()
         stamp_ns, q, quat, vectors = conv.command_arrays(msg)
-        problem = validate_command(stamp_ns, self.last_stamp_ns, q, quat, vectors,
-                                   self.config.governor.quaternion_tolerance)
-        if problem is not None:
-            self._refuse(msg.header.stamp, *problem)
-            return
-        self.last_stamp_ns = stamp_ns
-        self._execute(conv.command_motion(msg, normalize_quat(quat)), msg.header.stamp)
+        outcome = self.sup.command(stamp_ns, q, quat, vectors,
+                                   lambda unit: conv.command_motion(msg, unit),
+                                   time.monotonic())
+        self._output(outcome, msg.header.stamp)
 
     def _on_pose(self, msg: PoseStamped) -> None:
-        self.received += 1
-        self.last_command_wall = time.monotonic()
         stamp_ns = conv.stamp_to_ns(msg.header.stamp)
         q, quat = conv.vec(msg.pose.position), conv.quat(msg.pose.orientation)
-        problem = validate_command(stamp_ns, self.last_stamp_ns, q, quat, np.zeros((1, 3)),
-                                   self.config.governor.quaternion_tolerance)
-        if problem is not None:
-            self._refuse(msg.header.stamp, *problem)
-            return
-        self.last_stamp_ns = stamp_ns
-        motion = self.pose_filter.update(stamp_ns * 1e-9, q, normalize_quat(quat))
-        self._execute(motion, msg.header.stamp)
+        outcome = self.sup.command(stamp_ns, q, quat, np.zeros((1, 3)),
+                                   lambda unit: self.pose_filter.update(stamp_ns * 1e-9, q, unit),
+                                   time.monotonic())
+        self._output(outcome, msg.header.stamp)
 
-    # -- decisions ------------------------------------------------------------------------
-    def _execute(self, cmd: PlatformMotion, stamp: object) -> None:
-        motion = self.governor.on_command(cmd)
-        if motion is None:
-            # stop requested, or still braking: the command is noted but not executed
-            if self.governor.stop_requested:
-                self._set_status(MotionBaseStatus.STOPPED, 'stop_requested',
-                                 'stop requested: commands are ignored until /platform/resume')
-            self._publish_status(stamp)
-            return
-        out = self._solve(motion)
-        problem = assess(out, self.config)
-        if problem is not None:
-            self._refuse(stamp, *problem)
-            return
-        self.governor.accepted(motion)
-        self._publish(out, stamp, _MODE_TO_SETPOINT[self.governor.mode])
-        if self.governor.mode == Mode.BLEND:
-            self._set_status(MotionBaseStatus.LIMITED, 'blending',
-                             'blending back into the command stream')
-        else:
-            warn = out.warning(self.config)
-            if warn is None:
-                self._set_status(MotionBaseStatus.OK, '', '')
-            else:
-                self._set_status(MotionBaseStatus.LIMITED, *warn)
-        self._publish_status(stamp)
-
-    def _solve(self, motion: PlatformMotion) -> ChainOutputs:
-        """One chain call. The chain's clock must increase; the soft-stop loop runs on its
-        own ticks, so a motion at or before the last solved time is nudged forward by 1 us
-        (it only affects the eq 24 difference, used when a command has no jerk)."""
-        if self.last_solved_t is not None and motion.t <= self.last_solved_t:
-            motion = dataclasses.replace(motion, t=self.last_solved_t + 1e-6)
-        self.last_solved_t = motion.t
-        return solve(self._stepper(), motion, self.config.workspace)
-
-    def _stepper(self) -> ChainStepper:
-        """The streaming chain, seeded at first use with the wheel headings the drivers
-        report (``joint_states``), else ``initial_heading_deg``: a streaming controller
-        cannot look ahead to each AGV's first motion, and a NaN heading must never be
-        published."""
-        if self.stepper is None:
-            fallback = math.radians(self.initial_heading)
-            seed = [fallback if h is None else h for h in self.driver_heading]
-            self.stepper = self.config.chain_stepper(np.array(seed))
-            self.get_logger().info(
-                'wheel headings at start [deg]: '
-                + ', '.join(f'{math.degrees(h):.1f}' for h in seed))
-        return self.stepper
+    def _on_tick(self) -> None:
+        now = time.monotonic()
+        self._output(self.sup.tick(now), None)
+        if self.diagnostics_code != self.sup.code and now - self.last_diagnostics >= 0.1:
+            self.on_diagnostics()
 
     def _on_joint_state(self, k: int, msg: JointState) -> None:
         if msg.position and math.isfinite(msg.position[0]):
-            self.driver_heading[k] = float(msg.position[0])
-
-    def _refuse(self, stamp: object, code: str, reason: str) -> None:
-        self.rejected += 1
-        if self.code != code:
-            self.get_logger().warn(f'command refused ({code}): {reason}')
-        self.governor.refuse()
-        self._set_status(MotionBaseStatus.REJECTED, code, reason)
-        self._publish_status(stamp)
-
-    def _on_tick(self) -> None:
-        dt = 1.0 / self.tick_rate
-        silent = time.monotonic() - self.last_command_wall
-        if (self.governor.mode in (Mode.TRACK, Mode.BLEND)
-                and silent > self.config.governor.command_timeout):
-            self.governor.timeout()
-            self._set_status(MotionBaseStatus.STOPPED, 'command_timeout',
-                             f'no command for {self.config.governor.command_timeout:g} s: '
-                             'soft stop')
-            self.get_logger().warn('command timeout: soft stop')
-        motion = self.governor.brake_step(dt)
-        if motion is None:
-            self.hold_ticks += 1
-            if (self.governor.mode == Mode.HOLD and self.governor.executed is not None
-                    and self.hold_ticks % max(1, round(self.tick_rate / 10.0)) == 0):
-                # at 10 Hz: keep the drivers holding position (their watchdog stays quiet)
-                motion = self.governor.executed
-            else:
-                return
-        out = self._solve(motion)
-        if assess(out, self.config) is not None:
-            motion = self.governor.freeze()
-            if motion is None:
-                return
-            out = self._solve(motion)
-            if assess(out, self.config) is not None:
-                return  # nothing safe to publish; the drivers' watchdogs stop the AGVs
-        stamp = conv.ns_to_stamp(self.get_clock().now().nanoseconds)
-        self._publish(out, stamp, AgvSetpoint.MODE_STOP if self.state == MotionBaseStatus.STOPPED
-                      else AgvSetpoint.MODE_HOLD)
-        self._publish_status(stamp)
+            self.sup.heading_seed[k] = float(msg.position[0])
 
     def on_stop(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
-        self.governor.request_stop()
-        self._set_status(MotionBaseStatus.STOPPED, 'stop_requested',
-                         'stop requested: soft stop, commands ignored until /platform/resume')
-        self._publish_status(conv.ns_to_stamp(self.get_clock().now().nanoseconds))
+        self._guarded(self.sup.stop)
+        self._guarded(self._publish_status, None)
         resp.success, resp.message = True, 'soft stop'
         return resp
 
     def on_resume(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
-        self.governor.resume()
+        self._guarded(self.sup.resume)
+        self._guarded(self._publish_status, None)
         resp.success, resp.message = True, 'resumed: blending into the next commands'
         return resp
 
     # -- outputs --------------------------------------------------------------------------
-    def _publish(self, out: ChainOutputs, stamp: object, mode: int) -> None:
-        if not out.all_finite():
-            self.get_logger().error('internal: non-finite chain output withheld')
-            return
-        self.last_outputs = out
-        setpoints = conv.setpoint_messages(stamp, mode, out.b, out.b_dot, out.b_ddot,
-                                           out.steer_angle, out.steer_rate,
-                                           out.steer_acceleration, out.drive_rate,
-                                           out.drive_acceleration)
-        torques = conv.torque_messages(stamp, out.drive_torque, out.steer_torque)
-        loads = conv.leg_load_messages(stamp, out.force, out.moment, out.normal_force, out.mu,
-                                       out.leg_angle, out.elevation)
-        for i in range(3):
-            self.torque_pubs[i].publish(torques[i])
-            self.load_pubs[i].publish(loads[i])
-        for i in range(3):
-            self.setpoint_pubs[i].publish(setpoints[i])
+    def _output(self, outcome: Outcome, command_stamp: object) -> None:
+        """Log, then publish what the supervisor decided."""
+        logger = self.get_logger()
+        for level, text in self.sup.log:
+            getattr(logger, level if level in _LOG_LEVELS else 'info')(text)
+        self.sup.log.clear()
+        out = outcome.sample
+        stamp = (command_stamp if outcome.from_command and command_stamp is not None
+                 else conv.ns_to_stamp(round(outcome.t * 1e9)))
+        if out is not None:
+            setpoints = conv.setpoint_messages(stamp, int(outcome.mode), out.b, out.b_dot,
+                                               out.b_ddot, out.steer_angle, out.steer_rate,
+                                               out.steer_acceleration, out.drive_rate,
+                                               out.drive_acceleration)
+            torques = conv.torque_messages(stamp, out.drive_torque, out.steer_torque)
+            loads = conv.leg_load_messages(stamp, out.force, out.moment, out.normal_force,
+                                           out.mu, out.leg_angle, out.elevation)
+            for i in range(3):
+                self.torque_pubs[i].publish(torques[i])
+                self.load_pubs[i].publish(loads[i])
+            for i in range(3):
+                self.setpoint_pubs[i].publish(setpoints[i])
+        if outcome.status:
+            self._publish_status(stamp)
 
-    def _set_status(self, state: int, code: str, reason: str) -> None:
-        self.state, self.code, self.reason = state, code, reason
-
-    def _publish_status(self, stamp: object) -> None:
+    def _publish_status(self, _stamp: object) -> None:
+        sup = self.sup
         msg = MotionBaseStatus()
         msg.header.stamp = self.get_clock().now().to_msg()
-        msg.state, msg.code, msg.reason = self.state, self.code, self.reason
-        if self.last_stamp_ns is not None:
-            msg.last_command_stamp = conv.ns_to_stamp(self.last_stamp_ns)
-        msg.commands_received, msg.commands_rejected = self.received, self.rejected
-        if self.last_outputs is not None:
-            msg.max_friction_required = float(np.max(self.last_outputs.mu))
-            msg.min_leg_elevation = float(np.min(self.last_outputs.elevation))
+        msg.state, msg.code, msg.reason = int(sup.state), sup.code, sup.reason
+        if sup.last_stamp_ns is not None:
+            msg.last_command_stamp = conv.ns_to_stamp(sup.last_stamp_ns)
+        msg.commands_received, msg.commands_rejected = sup.received, sup.rejected
+        if sup.last_outputs is not None:
+            msg.max_friction_required = float(np.max(sup.last_outputs.mu))
+            msg.min_leg_elevation = float(np.min(sup.last_outputs.elevation))
         self.status_pub.publish(msg)
 
     def _driver_alive(self, k: int) -> None:
@@ -312,21 +213,23 @@ class Controller(Node):
 
     def on_diagnostics(self) -> None:
         now = time.monotonic()
+        sup = self.sup
+        self.last_diagnostics, self.diagnostics_code = now, sup.code
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         main = DiagnosticStatus(name='agvpm: motion_base_controller',
                                 hardware_id='motion_base')
         level = {MotionBaseStatus.OK: DiagnosticStatus.OK,
                  MotionBaseStatus.LIMITED: DiagnosticStatus.WARN,
-                 MotionBaseStatus.STOPPED: DiagnosticStatus.WARN}.get(self.state,
+                 MotionBaseStatus.STOPPED: DiagnosticStatus.WARN}.get(int(sup.state),
                                                                        DiagnosticStatus.ERROR)
         main.level = level
-        main.message = self.reason or 'tracking commands'
-        main.values = [KeyValue(key='state', value=str(self.state)),
-                       KeyValue(key='code', value=self.code),
-                       KeyValue(key='mode', value=self.governor.mode.value),
-                       KeyValue(key='commands_received', value=str(self.received)),
-                       KeyValue(key='commands_rejected', value=str(self.rejected))]
+        main.message = sup.reason or 'tracking commands'
+        main.values = [KeyValue(key='state', value=str(int(sup.state))),
+                       KeyValue(key='code', value=sup.code),
+                       KeyValue(key='mode', value=sup.governor.mode.value),
+                       KeyValue(key='commands_received', value=str(sup.received)),
+                       KeyValue(key='commands_rejected', value=str(sup.rejected))]
         arr.status.append(main)
         for k in range(3):
             link = DiagnosticStatus(name=f'agvpm: agv{k + 1} link', hardware_id=f'agv{k + 1}')
@@ -346,9 +249,9 @@ class Controller(Node):
         self.diag_pub.publish(arr)
 
     def on_markers(self) -> None:
-        if self.last_outputs is not None:
+        if self.sup.last_outputs is not None:
             stamp = self.get_clock().now().to_msg()
-            self.marker_pub.publish(marker_array(stamp, self.last_outputs, self.config))
+            self.marker_pub.publish(marker_array(stamp, self.sup.last_outputs, self.config))
         # a driver that falls silent is reported within driver_timeout, not at 1 Hz only
         now = time.monotonic()
         if any(not self.driver_fault_reported[k] and not math.isinf(self.driver_seen[k])
