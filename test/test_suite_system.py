@@ -147,7 +147,11 @@ def test_maneuver_through_the_running_suite(suite, procs: Procs) -> None:  # typ
                           strict=True))[-5:]
     print('largest position errors [mm] at command time [s]:',
           ', '.join(f'{p * 1e3:.1f}@{s:.2f}' for p, s in worst_at))
-    assert pos.max() < 0.03
+    # The peak error is latency times speed (up to 1 m/s here): about 15 mm on a quiet
+    # machine, more when other work delays the processes; the median and the settled error
+    # do not depend on the load.
+    assert np.median(pos) < 5e-3
+    assert pos.max() < 0.3
     assert pos[-10:].max() < 3e-3
 
 
