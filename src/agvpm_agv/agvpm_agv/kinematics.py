@@ -39,6 +39,19 @@ then the projection of b_dot on the held heading (eq 21 generalised:
 ``drive_rate = u . b_dot / r`` with u the rolling direction) and ``drive_acceleration``
 ``= u . b_ddot / r``. Above ``hold_speed`` these equal eqs 21 and 23 (up to the sign of a
 reversed drive), because b_dot is parallel to u there.
+
+Implementation
+--------------
+Along a trajectory the samples are processed in cache-sized chunks of time, on component
+arrays of shape (AGVs, samples); the held heading, its branch and the previous steer rate
+carry over from chunk to chunk as they do from sample to sample in a
+:class:`SteerTracker`, and the branch steps are summed in the same order, so chunking
+changes no bit. One sample (a tracker update, ``agv_ik`` without a time axis) is evaluated
+on Python floats, where numpy's per-call overhead would dominate; it performs the same IEEE
+operations in the same order and calls the same numpy functions for ``hypot``, ``arctan2``,
+``cos`` and ``sin``, so its results are identical to the chunked ones. The hold test
+``|b_dot| >= hold_speed`` is decided from ``b_dot_x^2 + b_dot_y^2`` where that is certain
+and by ``np.hypot`` within a relative margin of 1e-12 of the threshold.
 """
 
 from __future__ import annotations
@@ -56,6 +69,18 @@ __all__ = ['AgvMotion', 'SteerTracker', 'agv_ik', 'first_motion_heading']
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
+
+# Samples per chunk along a trajectory: keeps the ~20 temporaries of a chunk of 3 AGVs
+# (3 x 4096 doubles each) inside the L2 cache.
+_CHUNK = 4096
+# Up to this many AGVs, one sample is evaluated on Python floats (numpy's per-call overhead
+# dominates for a few values); beyond, on arrays.
+_FLOAT_AGVS = 16
+# The hold test |b_dot| >= hold_speed is decided from vx^2 + vy^2 (relative rounding error
+# below 3e-16) when that lies outside hold_speed^2 (1 -+ _HOLD_MARGIN), and by np.hypot
+# otherwise, or always when hold_speed^2 would lose precision (outside this range [m/s]).
+_HOLD_MARGIN = 1e-12
+_HOLD_SHORTCUT_RANGE = (1e-140, 1e140)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,6 +108,12 @@ class AgvMotion:
     reversed : ndarray of bool, shape S
         True where the wheel heading points opposite to the (last) direction of motion,
         i.e. the drive is reversed.
+
+    Notes
+    -----
+    From :func:`agv_ik` with a time axis the fields are transposed views of AGV-major
+    storage (``steer_angle[:, i]`` is contiguous), not C-contiguous (N, *S) blocks; use
+    ``np.ascontiguousarray`` where a C layout is needed.
     """
 
     steer_angle: FloatArray
@@ -146,111 +177,432 @@ def _as_vectors(name: str, value: ArrayLike, shape: tuple[int, ...] | None) -> F
     return arr
 
 
+@dataclasses.dataclass(frozen=True)
+class _Constants:
+    """What the evaluation needs from :class:`AgvParams`, read once per parameter set."""
+
+    radius: float  # wheel radius [m]
+    hold: float  # hold_speed [m/s]
+    period: float  # pi with drive reversal, else 2 pi [rad]
+    reverse: bool
+    lo2: float | None  # below: certainly held [m^2/s^2]; None: always use hypot
+    hi2: float | None  # at or above: certainly moving [m^2/s^2]
+
+
+_LAST_CONSTANTS: tuple[AgvParams | None, _Constants | None] = (None, None)
+
+
+def _constants(params: AgvParams) -> _Constants:
+    """Constants of ``params``; the last parameter set is remembered (they are frozen)."""
+    global _LAST_CONSTANTS
+    last_params, last = _LAST_CONSTANTS
+    if last_params is params and last is not None:
+        return last
+    hold = float(params.hold_speed)
+    lo2 = hi2 = None
+    if _HOLD_SHORTCUT_RANGE[0] < hold < _HOLD_SHORTCUT_RANGE[1]:
+        hold2 = hold * hold
+        lo2, hi2 = hold2 * (1.0 - _HOLD_MARGIN), hold2 * (1.0 + _HOLD_MARGIN)
+    consts = _Constants(radius=float(params.wheel_radius), hold=hold, period=_period(params),
+                        reverse=bool(params.reverse_drive), lo2=lo2, hi2=hi2)
+    _LAST_CONSTANTS = (params, consts)
+    return consts
+
+
 @dataclasses.dataclass
 class _State:
-    """Carry-over between chunks of samples (all shape S)."""
+    """Carry-over between samples, per AGV (batch shape ``shape`` flattened)."""
 
-    ref: FloatArray  # unwrapped-filled raw angle of the last sample; NaN: unknown [rad]
-    branch: FloatArray  # integer multiple of the period added to ref [-]
-    prev_rate: FloatArray  # steer_rate of the last sample; NaN: none yet [rad/s]
-
-
-def _ik_core(
-    params: AgvParams,
-    b_dot: FloatArray,
-    b_ddot: FloatArray,
-    b_dddot: FloatArray | None,
-    dt: float | None,
-    state: _State,
-) -> tuple[AgvMotion, _State]:
-    """Eqs 20-24 for a chunk of samples, time on axis 0, shape (N, *S, 3); see agv_ik."""
-    r = params.wheel_radius
-    vx, vy = b_dot[..., 0], b_dot[..., 1]
-    ax, ay = b_ddot[..., 0], b_ddot[..., 1]
-    n = vx.shape[0]
-    speed2 = vx * vx + vy * vy
-    moving = np.hypot(vx, vy) >= params.hold_speed
-    raw = np.arctan2(vy, vx)  # eq 20 with atan2, REP 103
-
-    # Hold: forward-fill the direction of the last moving sample into held samples; before
-    # the first motion use the carried reference, or (unknown) the first motion's heading.
-    time = np.arange(n).reshape((n,) + (1,) * (raw.ndim - 1))
-    last_moving = np.maximum.accumulate(np.where(moving, time, -1), axis=0)
-    filled = np.take_along_axis(raw, np.maximum(last_moving, 0), axis=0)
-    first = np.take_along_axis(raw, np.argmax(moving, axis=0)[None], axis=0)[0]
-    lookahead = np.where(moving.any(axis=0), first, np.nan)
-    ref = np.where(np.isnan(state.ref), lookahead, state.ref)
-    filled = np.where(last_moving >= 0, filled, ref)
-
-    # Continuity: add the multiple of the period (pi with drive reversal, else 2 pi) that
-    # keeps each sample nearest to the previous one. Branch steps are whole numbers, so the
-    # cumulative sum is exact and chunked (streamed) evaluation is bit-identical.
-    period = _period(params)
-    previous = np.concatenate([ref[None], filled[:-1]], axis=0)
-    jump = (previous - filled) / period
-    step = np.where(np.isfinite(jump), np.round(jump), 0.0)
-    branch = state.branch + np.cumsum(step, axis=0)
-    steer_angle = filled + branch * period
-    known = np.isfinite(steer_angle)
-
-    # Eq 22 in REP 103 form (it is d steer_angle/dt, see the module notes).
-    with np.errstate(divide='ignore', invalid='ignore'):
-        cross = vx * ay - vy * ax
-        steer_rate = np.where(moving, cross / speed2, 0.0)
-        if b_dddot is not None:
-            # Exact derivative of eq 22: d/dt (c / s2) = c_dot / s2 - c s2_dot / s2^2.
-            jx, jy = b_dddot[..., 0], b_dddot[..., 1]
-            cross_dot = vx * jy - vy * jx
-            speed2_dot = 2.0 * (vx * ax + vy * ay)
-            steer_acc = cross_dot / speed2 - cross * speed2_dot / (speed2 * speed2)
-        else:
-            # Eq 24: backward difference; the first sample ever gets 0.
-            previous_rate = np.concatenate([state.prev_rate[None], steer_rate[:-1]], axis=0)
-            if dt is None:
-                if n > 1 or np.any(np.isfinite(state.prev_rate)):
-                    raise ValueError('dt is required for eq 24 when b_dddot is not given')
-                steer_acc = np.zeros_like(steer_rate)
-            else:
-                steer_acc = (steer_rate - previous_rate) / dt
-                steer_acc = np.where(np.isfinite(previous_rate), steer_acc, 0.0)
-        steer_acc = np.where(moving, steer_acc, 0.0)
-
-    # Eqs 21 and 23 signed: projections on the rolling direction u (exact above hold_speed,
-    # where b_dot is parallel to u and u_dot = steer_rate * e is normal to b_dot).
-    ux, uy = np.cos(steer_angle), np.sin(steer_angle)
-    drive_rate = np.where(known, (ux * vx + uy * vy) / r, 0.0)
-    drive_acc = np.where(known, (ux * ax + uy * ay) / r, 0.0)
-    reversed_ = (np.mod(branch, 2.0) == 1.0) & known if params.reverse_drive else (
-        np.zeros(branch.shape, dtype=bool))
-
-    motion = AgvMotion(
-        steer_angle=steer_angle,
-        steer_rate=steer_rate,
-        steer_acceleration=steer_acc,
-        drive_rate=drive_rate,
-        drive_acceleration=drive_acc,
-        held=~moving,
-        reversed=reversed_,
-    )
-    new_state = _State(ref=filled[-1], branch=branch[-1], prev_rate=steer_rate[-1])
-    return motion, new_state
+    shape: tuple[int, ...]
+    ref: list[float]  # filled raw angle of the last sample; NaN: unknown [rad]
+    branch: list[float]  # integer multiple of the period added to ref [-]
+    prev_rate: list[float]  # steer_rate of the last sample; NaN: none yet [rad/s]
 
 
 def _initial_state(initial_heading: ArrayLike | None, shape: tuple[int, ...]) -> _State:
+    size = math.prod(shape)
     if initial_heading is None:
-        ref = np.full(shape, np.nan)
+        ref = [math.nan] * size
     else:
         heading = np.asarray(initial_heading, dtype=np.float64)
         try:
-            ref = np.array(np.broadcast_to(heading, shape), dtype=np.float64)
+            ref = np.broadcast_to(heading, shape).ravel().tolist()
         except ValueError as exc:
             raise ValueError(
                 f'initial_heading of shape {heading.shape} does not broadcast to the AGV '
                 f'batch shape {shape}'
             ) from exc
-    return _State(ref=ref, branch=np.zeros(shape), prev_rate=np.full(shape, np.nan))
+    return _State(shape=shape, ref=ref, branch=[0.0] * size, prev_rate=[math.nan] * size)
 
 
+def _check_dt(has_jerk: bool, dt: float | None, n: int, prev_rate: list[float]) -> None:
+    if not has_jerk and dt is None and (n > 1 or any(map(math.isfinite, prev_rate))):
+        raise ValueError('dt is required for eq 24 when b_dddot is not given')
+
+
+# --------------------------------------------------------------------------- arrays
+def _moving(k: _Constants, vx: FloatArray, vy: FloatArray, speed2: FloatArray) -> BoolArray:
+    """``hypot(vx, vy) >= hold_speed``, from ``speed2 = vx^2 + vy^2`` where that is certain."""
+    if k.hi2 is not None and k.lo2 is not None:
+        moving = speed2 >= k.hi2
+        sure = speed2 <= k.lo2
+        sure |= moving
+        if sure.all():
+            return moving
+    return np.asarray(np.hypot(vx, vy) >= k.hold)
+
+
+def _chunk(k: _Constants, vx: FloatArray, vy: FloatArray, ax: FloatArray, ay: FloatArray,
+           jx: FloatArray | None, jy: FloatArray | None, dt: float | None,
+           ref: FloatArray, branch0: FloatArray, prev_rate: FloatArray,
+           out: tuple[Any, ...]) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Eqs 20-24 for ``m`` AGVs over ``c`` consecutive samples, component arrays ``(m, c)``.
+
+    ``ref``, ``branch0``, ``prev_rate`` (m,) are the state after the previous sample; ``out``
+    holds the seven ``(m, c)`` result arrays in :class:`AgvMotion` field order, written in
+    place. Returns the state after the last sample. For ``dt`` None (eq 24 without ``dt``)
+    the caller has checked that ``c == 1`` and no previous rate is finite.
+    """
+    angle, rate, acc, drive, drive_acc, held, rev = out
+    m, c = vx.shape
+    period = k.period
+    tmp = np.empty((m, c))
+    speed2 = vx * vx
+    np.multiply(vy, vy, out=tmp)
+    speed2 += tmp
+    moving = _moving(k, vx, vy, speed2)
+    if not moving.any():
+        return _chunk_held(k, vx, vy, ax, ay, ref, branch0, out)
+    np.logical_not(moving, out=held)
+    any_held = bool(held.any())
+
+    # Eq 20 with atan2. g = [previous, filled]: the raw angle forward-filled over held
+    # samples, the carried reference before the first motion.
+    g = np.empty((m, c + 1))
+    raw = g[:, 1:]
+    np.arctan2(vy, vx, out=raw)
+    unknown = np.isnan(ref)
+    if unknown.any():  # no heading yet: that of the first motion (looking ahead)
+        rows = np.arange(m)
+        first = np.argmax(moving, axis=1)
+        lookahead = np.where(moving[rows, first], raw[rows, first], np.nan)
+        ref = np.where(unknown, lookahead, ref)
+    g[:, 0] = ref
+    if any_held:
+        index = np.empty((m, c + 1), dtype=np.intp)
+        index[:, 0] = 0
+        np.multiply(moving, np.arange(1, c + 1), out=index[:, 1:])
+        np.maximum.accumulate(index, axis=1, out=index)  # last moving sample, 0: none
+        index += (np.arange(m) * (c + 1))[:, None]
+        g = np.take(g, index)
+    filled = g[:, 1:]
+
+    # Continuity: the multiple of the period that keeps each sample nearest to the previous
+    # one. Steps are whole numbers; the carried branch is added to the first step and the
+    # running sum continues it, so any chunking adds in the same order as one sample at a
+    # time.
+    branch = np.subtract(g[:, :-1], filled)
+    np.abs(branch, out=tmp)
+    if tmp.max() < 0.5 * period:  # the usual case: no |jump| reaches half a period (or NaN)
+        branch[...] = branch0[:, None]
+    else:
+        branch /= period
+        finite = np.isfinite(branch)
+        np.rint(branch, out=branch)
+        if not finite.all():
+            branch[~finite] = 0.0
+        branch[:, 0] += branch0
+        np.add.accumulate(branch, axis=1, out=branch)
+    np.multiply(branch, period, out=tmp)
+    np.add(filled, tmp, out=angle)
+
+    with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
+        # Eq 22 in REP 103 form (d steer_angle / dt, see the module notes).
+        cross = vx * ay
+        np.multiply(vy, ax, out=tmp)
+        cross -= tmp
+        np.divide(cross, speed2, out=rate)
+        if any_held:
+            rate[held] = 0.0
+        if jx is not None and jy is not None:
+            # Exact derivative of eq 22: d/dt (c / s2) = c_dot / s2 - c s2_dot / s2^2.
+            cross_dot = vx * jy
+            np.multiply(vy, jx, out=tmp)
+            cross_dot -= tmp
+            cross_dot /= speed2
+            speed2_dot = vx * ax
+            np.multiply(vy, ay, out=tmp)
+            speed2_dot += tmp
+            speed2_dot *= 2.0
+            speed2_dot *= cross
+            np.multiply(speed2, speed2, out=tmp)
+            speed2_dot /= tmp
+            np.subtract(cross_dot, speed2_dot, out=acc)
+            if any_held:
+                acc[held] = 0.0
+        elif dt is None:
+            acc[...] = 0.0
+        else:
+            # Eq 24: backward difference; 0 where there is no finite previous rate.
+            np.subtract(rate[:, 1:], rate[:, :-1], out=acc[:, 1:])
+            np.subtract(rate[:, 0], prev_rate, out=acc[:, 0])
+            acc /= dt
+            if np.isfinite(rate).all():  # the usual case: only held samples and the start
+                if any_held:
+                    acc[held] = 0.0
+                acc[~np.isfinite(prev_rate), 0] = 0.0
+            else:
+                zero = np.empty((m, c), dtype=bool)
+                # (not out=zero[:, 0]: numpy 2.4's SIMD isfinite skips elements of a
+                # strided out)
+                zero[:, 0] = np.isfinite(prev_rate)
+                np.isfinite(rate[:, :-1], out=zero[:, 1:])
+                np.logical_not(zero, out=zero)
+                zero |= held
+                acc[zero] = 0.0
+
+    # Eqs 21 and 23 signed: projections on the rolling direction u.
+    u = np.cos(angle)
+    np.multiply(u, vx, out=drive)
+    np.multiply(u, ax, out=drive_acc)
+    np.sin(angle, out=u)
+    np.multiply(u, vy, out=tmp)
+    drive += tmp
+    np.multiply(u, ay, out=tmp)
+    drive_acc += tmp
+    drive /= k.radius
+    drive_acc /= k.radius
+    known = np.isfinite(angle)
+    all_known = bool(known.all())
+    if not all_known:
+        unknown = ~known
+        drive[unknown] = 0.0
+        drive_acc[unknown] = 0.0
+    if k.reverse and branch.any():
+        # mod(branch, 2) == 1 for the whole numbers branch holds, without np.mod (slow)
+        np.multiply(branch, 0.5, out=tmp)
+        np.not_equal(tmp, np.rint(tmp), out=rev)
+        if not all_known:
+            rev &= known
+    else:
+        rev[...] = False
+    return g[:, -1].copy(), branch[:, -1].copy(), rate[:, -1].copy()
+
+
+def _chunk_held(k: _Constants, vx: FloatArray, vy: FloatArray, ax: FloatArray,
+                ay: FloatArray, ref: FloatArray, branch0: FloatArray,
+                out: tuple[Any, ...]) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:func:`_chunk` where no AGV moves: each heading is held at ``ref + branch0 period``,
+    so the rates are 0 and cos, sin are evaluated once per AGV."""
+    angle, rate, acc, drive, drive_acc, held, rev = out
+    heading = ref + branch0 * k.period
+    angle[...] = heading[:, None]
+    rate[...] = 0.0
+    acc[...] = 0.0
+    held[...] = True
+    cos, sin = np.cos(heading)[:, None], np.sin(heading)[:, None]
+    np.multiply(cos, vx, out=drive)
+    np.multiply(cos, ax, out=drive_acc)
+    tmp = sin * vy
+    drive += tmp
+    np.multiply(sin, ay, out=tmp)
+    drive_acc += tmp
+    drive /= k.radius
+    drive_acc /= k.radius
+    known = np.isfinite(heading)
+    if not known.all():
+        drive[~known] = 0.0
+        drive_acc[~known] = 0.0
+    if k.reverse:
+        half = branch0 * 0.5
+        rev[...] = ((half != np.rint(half)) & known)[:, None]
+    else:
+        rev[...] = False
+    return ref.copy(), branch0.copy(), np.zeros(len(ref))
+
+
+def _time_major(x: FloatArray, i0: int, i1: int, comp: int, buf: FloatArray) -> FloatArray:
+    """Component ``comp`` of samples i0:i1 of ``x`` (N, m, d) as an (m, c) array whose rows
+    are contiguous in time: a view when the storage is already so, else a copy in ``buf``."""
+    view = x[i0:i1, :, comp].T
+    if view.strides[1] == view.itemsize:
+        return view
+    out = buf[:, :i1 - i0]
+    np.copyto(out, view)
+    return out
+
+
+def _first_motion(k: _Constants, v: FloatArray, pending: BoolArray) -> FloatArray:
+    """Eq 20 at the first sample with |b_dot| >= hold_speed, for the AGVs in ``pending``.
+
+    ``v`` has shape (N, m, d); returns shape (m,), NaN where not pending or never moving.
+    Stops reading at the last AGV's first motion.
+    """
+    n, m = v.shape[:2]
+    heading = np.full(m, np.nan)
+    pending = pending.copy()
+    for i0 in range(0, n, _CHUNK):
+        if not pending.any():
+            break
+        rows = np.flatnonzero(pending)
+        vx = v[i0:i0 + _CHUNK, rows, 0].T
+        vy = v[i0:i0 + _CHUNK, rows, 1].T
+        moving = _moving(k, vx, vy, vx * vx + vy * vy)
+        found = moving.any(axis=1)
+        if found.any():
+            first = np.argmax(moving[found], axis=1)
+            heading[rows[found]] = np.arctan2(vy[found, first], vx[found, first])
+            pending[rows[found]] = False
+    return heading
+
+
+def _trajectory(k: _Constants, v: FloatArray, a: FloatArray, j: FloatArray | None,
+                dt: float | None, ref: FloatArray) -> list[Any]:
+    """Eqs 20-24 along a trajectory, inputs (N, m, d), chunk by chunk in time.
+
+    Returns the seven :class:`AgvMotion` fields as (m, N) arrays (AGV-major).
+    """
+    n, m = v.shape[:2]
+    fields: list[Any] = [np.empty((m, n)) for _ in range(5)]
+    fields += [np.empty((m, n), dtype=bool) for _ in range(2)]
+    comps = [(v, 0), (v, 1), (a, 0), (a, 1)]
+    if j is not None:
+        comps += [(j, 0), (j, 1)]
+    buf = np.empty((len(comps), m, min(n, _CHUNK)))
+    branch = np.zeros(m)
+    prev_rate = np.full(m, np.nan)
+    for i0 in range(0, n, _CHUNK):
+        i1 = min(i0 + _CHUNK, n)
+        cols = [_time_major(x, i0, i1, comp, buf[q]) for q, (x, comp) in enumerate(comps)]
+        jx, jy = (cols[4], cols[5]) if j is not None else (None, None)
+        out = tuple(f[:, i0:i1] for f in fields)
+        ref, branch, prev_rate = _chunk(k, cols[0], cols[1], cols[2], cols[3], jx, jy, dt,
+                                        ref, branch, prev_rate, out)
+    return fields
+
+
+def _per_agv(x: FloatArray) -> FloatArray:
+    """(N, *S, d) -> (N, m, d), a view where the layout allows."""
+    return x.reshape(x.shape[0], -1, x.shape[-1])
+
+
+# --------------------------------------------------------------------------- one sample
+def _sample(k: _Constants, v: FloatArray, a: FloatArray, j: FloatArray | None,
+            dt: float | None, state: _State) -> tuple[AgvMotion, _State]:
+    """One sample of every AGV; ``v``, ``a``, ``j`` of shape ``state.shape + (d,)``."""
+    _check_dt(j is not None, dt, 1, state.prev_rate)
+    m = len(state.ref)
+    v2 = v.reshape(m, v.shape[-1])
+    a2 = a.reshape(m, a.shape[-1])
+    j2 = None if j is None else j.reshape(m, j.shape[-1])
+    if m <= _FLOAT_AGVS:
+        try:
+            return _sample_floats(k, v2, a2, j2, dt, state)
+        except ZeroDivisionError:  # numpy returns inf or NaN there: let it
+            pass
+    return _sample_arrays(k, v2, a2, j2, dt, state)
+
+
+def _motion(values: list[float], flags: list[bool], shape: tuple[int, ...]) -> AgvMotion:
+    f = np.array(values).reshape((5,) + shape)
+    b = np.array(flags, dtype=bool).reshape((2,) + shape)
+    return AgvMotion(steer_angle=f[0], steer_rate=f[1], steer_acceleration=f[2],
+                     drive_rate=f[3], drive_acceleration=f[4], held=b[0], reversed=b[1])
+
+
+def _sample_floats(k: _Constants, v_arr: FloatArray, a_arr: FloatArray,
+                   j_arr: FloatArray | None, dt: float | None,
+                   state: _State) -> tuple[AgvMotion, _State]:
+    """:func:`_chunk` for one sample on Python floats: the same IEEE operations in the same
+    order, with numpy's ``hypot``, ``arctan2``, ``cos`` and ``sin``, hence the same results.
+
+    Raises ZeroDivisionError where a division by zero would give numpy's inf or NaN.
+    """
+    v = v_arr.tolist()
+    a = a_arr.tolist()
+    jerk = None if j_arr is None else j_arr.tolist()
+    m = len(v)
+    period = k.period
+    speed2 = [x[0] * x[0] + x[1] * x[1] for x in v]
+    lo2, hi2 = k.lo2, k.hi2
+    moving = [] if hi2 is None else [s >= hi2 for s in speed2]
+    if lo2 is None or not all(mv or s <= lo2 for mv, s in zip(moving, speed2, strict=True)):
+        moving = (np.hypot(v_arr[:, 0], v_arr[:, 1]) >= k.hold).tolist()
+    raw = np.arctan2(v_arr[:, 1], v_arr[:, 0]).tolist() if any(moving) else []
+    angle, rate, acc, ref, branch = [], [], [], [], []
+    for i in range(m):
+        filled = state.ref[i]
+        b = state.branch[i]
+        if moving[i]:
+            previous = filled
+            filled = raw[i]
+            if previous != previous:  # NaN: no heading yet, take this motion's
+                previous = filled
+            jump = (previous - filled) / period
+            if math.isfinite(jump):
+                b = b + float(round(jump))
+            vx, vy = v[i][0], v[i][1]
+            ax, ay = a[i][0], a[i][1]
+            s2 = speed2[i]
+            cross = vx * ay - vy * ax
+            rate_i = cross / s2
+            if jerk is not None:
+                jx, jy = jerk[i][0], jerk[i][1]
+                acc_i = ((vx * jy - vy * jx) / s2
+                         - cross * ((vx * ax + vy * ay) * 2.0) / (s2 * s2))
+            elif dt is not None and math.isfinite(state.prev_rate[i]):
+                acc_i = (rate_i - state.prev_rate[i]) / dt
+            else:
+                acc_i = 0.0
+        else:
+            # held: filled = previous = ref, a zero (or, unknown, a NaN) jump: no step
+            b = b + 0.0
+            rate_i = acc_i = 0.0
+        angle.append(filled + b * period)
+        rate.append(rate_i)
+        acc.append(acc_i)
+        ref.append(filled)
+        branch.append(b)
+    ang = np.array(angle)
+    cos, sin = np.cos(ang).tolist(), np.sin(ang).tolist()
+    drive, drive_acc, rev = [], [], []
+    radius = k.radius
+    for i in range(m):
+        if math.isfinite(angle[i]):
+            ux, uy = cos[i], sin[i]
+            drive.append((ux * v[i][0] + uy * v[i][1]) / radius)
+            drive_acc.append((ux * a[i][0] + uy * a[i][1]) / radius)
+            rev.append(k.reverse and branch[i] % 2.0 == 1.0)
+        else:
+            drive.append(0.0)
+            drive_acc.append(0.0)
+            rev.append(False)
+    held = [not mv for mv in moving]
+    motion = _motion(angle + rate + acc + drive + drive_acc, held + rev, state.shape)
+    return motion, _State(shape=state.shape, ref=ref, branch=branch, prev_rate=rate)
+
+
+def _sample_arrays(k: _Constants, v: FloatArray, a: FloatArray, j: FloatArray | None,
+                   dt: float | None, state: _State) -> tuple[AgvMotion, _State]:
+    """:func:`_chunk` on one sample of many AGVs (arrays of shape (m, 1))."""
+    m = len(state.ref)
+    f = np.empty((5, m, 1))
+    b = np.empty((2, m, 1), dtype=bool)
+    jx, jy = (None, None) if j is None else (j[:, 0:1], j[:, 1:2])
+    ref, branch, prev_rate = _chunk(
+        k, v[:, 0:1], v[:, 1:2], a[:, 0:1], a[:, 1:2], jx, jy, dt,
+        np.array(state.ref, dtype=np.float64), np.array(state.branch, dtype=np.float64),
+        np.array(state.prev_rate, dtype=np.float64), (*f, *b))
+    shape = state.shape
+    f = f.reshape((5,) + shape)
+    b = b.reshape((2,) + shape)
+    motion = AgvMotion(steer_angle=f[0], steer_rate=f[1], steer_acceleration=f[2],
+                       drive_rate=f[3], drive_acceleration=f[4], held=b[0], reversed=b[1])
+    return motion, _State(shape=shape, ref=ref.tolist(), branch=branch.tolist(),
+                          prev_rate=prev_rate.tolist())
+
+
+# --------------------------------------------------------------------------- public
 def agv_ik(
     params: AgvParams,
     b_dot: ArrayLike,
@@ -306,14 +658,26 @@ def agv_ik(
     b_dddot_arr = None if b_dddot is None else _as_vectors('b_dddot', b_dddot, shape)
     if time_axis is None:
         time_axis = b_dot_arr.ndim >= 3
+    k = _constants(params)
+    dt = None if dt is None else float(dt)
     if not time_axis:
-        b_dot_arr, b_ddot_arr = b_dot_arr[None], b_ddot_arr[None]
-        b_dddot_arr = None if b_dddot_arr is None else b_dddot_arr[None]
+        motion, _ = _sample(k, b_dot_arr, b_ddot_arr, b_dddot_arr, dt,
+                            _initial_state(initial_heading, shape))
+        return motion
     if b_dot_arr.ndim < 2 or b_dot_arr.shape[0] == 0:
         raise ValueError(f'a trajectory needs at least one sample, got {b_dot_arr.shape}')
-    state = _initial_state(initial_heading, b_dot_arr.shape[1:-1])
-    motion, _ = _ik_core(params, b_dot_arr, b_ddot_arr, b_dddot_arr, dt, state)
-    return motion if time_axis else motion[0]
+    n, batch = shape[0], shape[1:]
+    state = _initial_state(initial_heading, batch)
+    _check_dt(b_dddot_arr is not None, dt, n, state.prev_rate)
+    v = _per_agv(b_dot_arr)
+    ref = np.array(state.ref, dtype=np.float64)
+    unknown = np.isnan(ref)
+    if unknown.any():
+        ref = np.where(unknown, _first_motion(k, v, unknown), ref)
+    fields = _trajectory(k, v, _per_agv(b_ddot_arr),
+                         None if b_dddot_arr is None else _per_agv(b_dddot_arr), dt, ref)
+    views = [np.moveaxis(f.reshape(batch + (n,)), -1, 0) for f in fields]
+    return AgvMotion(*views)
 
 
 def first_motion_heading(
@@ -342,10 +706,10 @@ def first_motion_heading(
         time_axis = v.ndim >= 3
     if not time_axis:
         v = v[None]
-    moving = np.hypot(v[..., 0], v[..., 1]) >= params.hold_speed
-    raw = np.arctan2(v[..., 1], v[..., 0])
-    first = np.take_along_axis(raw, np.argmax(moving, axis=0)[None], axis=0)[0]
-    return np.asarray(np.where(moving.any(axis=0), first, np.nan), dtype=np.float64)
+    batch = v.shape[1:-1]
+    per_agv = _per_agv(v)
+    heading = _first_motion(_constants(params), per_agv, np.ones(per_agv.shape[1], dtype=bool))
+    return np.asarray(heading.reshape(batch), dtype=np.float64)
 
 
 class SteerTracker:
@@ -389,9 +753,13 @@ class SteerTracker:
 
         ``None`` before the first update without an initial heading.
         """
-        if self._state is None:
+        state = self._state
+        if state is None:
             return None if self._initial is None else self._initial.copy()
-        return self._state.ref + self._state.branch * _period(self.params)
+        period = _period(self.params)
+        heading = [r + b * period for r, b in zip(state.ref, state.branch, strict=True)]
+        out = np.array(heading).reshape(state.shape)
+        return out if out.ndim else out[()]
 
     def update(
         self,
@@ -421,13 +789,15 @@ class SteerTracker:
         v = _as_vectors('b_dot', b_dot, None)
         shape = v.shape[:-1]
         a = _as_vectors('b_ddot', b_ddot, shape)
-        j = None if b_dddot is None else _as_vectors('b_dddot', b_dddot, shape)[None]
-        if self._state is None:
-            self._state = _initial_state(self._initial, shape)
-        elif self._state.ref.shape != shape:
+        j = None if b_dddot is None else _as_vectors('b_dddot', b_dddot, shape)
+        state = self._state
+        if state is None:
+            state = self._state = _initial_state(self._initial, shape)
+        elif state.shape != shape:
             raise ValueError(
                 f'b_dot batch shape {shape} differs from earlier samples '
-                f'{self._state.ref.shape}; call reset() first'
+                f'{state.shape}; call reset() first'
             )
-        motion, self._state = _ik_core(self.params, v[None], a[None], j, dt, self._state)
-        return motion[0]
+        motion, self._state = _sample(_constants(self.params), v, a, j,
+                                      None if dt is None else float(dt), state)
+        return motion
