@@ -15,6 +15,8 @@ decoded fields: same values, zeroed padding) unless ``copy_input`` is off.
 from __future__ import annotations
 
 import os
+import queue
+import threading
 from typing import Any
 
 import numpy as np
@@ -67,10 +69,16 @@ class ControllerBagWriter:
         Also write setpoints, torques and leg loads for commands the controller would refuse
         when their values are finite (their status stays REJECTED), to show by how much a
         motion exceeds a limit.
+    chunk_bytes : int
+        Uncompressed MCAP chunk size [B].
+    background : bool
+        Encode and write in a worker thread while the analysis computes the next window
+        (numpy releases the GIL in its loops, so the two overlap on a multi-core machine).
     """
 
     def __init__(self, directory: str | os.PathLike[str], *, copy_input: bool = True,
-                 include_refused: bool = False, chunk_bytes: int = 4 << 20) -> None:
+                 include_refused: bool = False, chunk_bytes: int = 4 << 20,
+                 background: bool = True) -> None:
         self.copy_input = copy_input
         self.include_refused = include_refused
         names: list[tuple[str, str]] = []
@@ -88,6 +96,24 @@ class ControllerBagWriter:
         self.world_dtypes = {t: self.layouts[t].string_dtype(world)[0]
                              for t in (SETPOINT_TYPE, TORQUE_TYPE, LOAD_TYPE)}
         self._status_dtypes: dict[int, tuple[np.dtype[Any], dict[str, bytes]]] = {}
+        self._error: BaseException | None = None
+        self._queue: queue.Queue[tuple[Window, Analysis] | None] | None = None
+        if background:
+            self._queue = queue.Queue(maxsize=2)
+            self._thread = threading.Thread(target=self._run, name='bag-writer', daemon=True)
+            self._thread.start()
+
+    def _run(self) -> None:
+        assert self._queue is not None
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            if self._error is None:
+                try:
+                    self._write_window(*item)
+                except BaseException as exc:  # noqa: BLE001 -- handed to the caller
+                    self._error = exc
 
     @property
     def path(self) -> Any:
@@ -95,6 +121,14 @@ class ControllerBagWriter:
 
     def __call__(self, window: Window, analysis: Analysis) -> None:
         """Write one window (the ``sink`` of :func:`analyze`)."""
+        if self._error is not None:
+            raise self._error
+        if self._queue is None:
+            self._write_window(window, analysis)
+        else:
+            self._queue.put((window, analysis))
+
+    def _write_window(self, window: Window, analysis: Analysis) -> None:
         n = len(window)
         outputs = window.executed.copy()
         if self.include_refused:
@@ -170,8 +204,13 @@ class ControllerBagWriter:
         self.writer.write(block)
 
     def close(self) -> None:
-        """Finish the bag."""
+        """Write what is queued, finish the bag; raise what the writer thread raised."""
+        if self._queue is not None and self._thread.is_alive():
+            self._queue.put(None)
+            self._thread.join()
         self.writer.close()
+        if self._error is not None:
+            raise self._error
 
     @property
     def message_count(self) -> int:

@@ -25,8 +25,9 @@ direction of motion, ``solve_trajectory``'s default) says otherwise; with the de
 numbers equal the live suite's for the same bag.
 
 Exit status: 0 feasible, 3 infeasible (some command would be refused), 2 bad input
-(missing, empty, truncated, corrupt or wrong-type bag, bad parameter file), each problem
-reported in one line.
+(missing, empty, truncated, corrupt or wrong-type bag, bad parameter file, output bag
+directory not empty), 1 when the output cannot be written; each problem reported in one
+line.
 """
 
 from __future__ import annotations
@@ -316,6 +317,9 @@ def main(argv: list[str] | None = None) -> int:
     except (InputError, BagError) as exc:
         print(f'agvpm analyze: {exc}', file=sys.stderr)
         return EXIT_BAD_INPUT
+    except OSError as exc:
+        print(f'agvpm analyze: {exc.filename or ""}: {exc.strerror or exc}', file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         return 130
 
