@@ -185,8 +185,8 @@ class _Constants:
     hold: float  # hold_speed [m/s]
     period: float  # pi with drive reversal, else 2 pi [rad]
     reverse: bool
-    lo2: float | None  # below: certainly held [m^2/s^2]; None: always use hypot
-    hi2: float | None  # at or above: certainly moving [m^2/s^2]
+    lo2: float  # |b_dot|^2 at or below: certainly held [m^2/s^2]
+    hi2: float  # at or above: certainly moving; else (or NaN) np.hypot decides [m^2/s^2]
 
 
 _LAST_CONSTANTS: tuple[AgvParams | None, _Constants | None] = (None, None)
@@ -199,7 +199,7 @@ def _constants(params: AgvParams) -> _Constants:
     if last_params is params and last is not None:
         return last
     hold = float(params.hold_speed)
-    lo2 = hi2 = None
+    lo2 = hi2 = math.nan  # no comparison is true: always np.hypot
     if _HOLD_SHORTCUT_RANGE[0] < hold < _HOLD_SHORTCUT_RANGE[1]:
         hold2 = hold * hold
         lo2, hi2 = hold2 * (1.0 - _HOLD_MARGIN), hold2 * (1.0 + _HOLD_MARGIN)
@@ -226,7 +226,12 @@ def _initial_state(initial_heading: ArrayLike | None, shape: tuple[int, ...]) ->
     else:
         heading = np.asarray(initial_heading, dtype=np.float64)
         try:
-            ref = np.broadcast_to(heading, shape).ravel().tolist()
+            if heading.shape == shape:
+                ref = heading.ravel().tolist()
+            elif heading.ndim == 0:
+                ref = [float(heading)] * size
+            else:
+                ref = np.broadcast_to(heading, shape).ravel().tolist()
         except ValueError as exc:
             raise ValueError(
                 f'initial_heading of shape {heading.shape} does not broadcast to the AGV '
@@ -243,12 +248,11 @@ def _check_dt(has_jerk: bool, dt: float | None, n: int, prev_rate: list[float]) 
 # --------------------------------------------------------------------------- arrays
 def _moving(k: _Constants, vx: FloatArray, vy: FloatArray, speed2: FloatArray) -> BoolArray:
     """``hypot(vx, vy) >= hold_speed``, from ``speed2 = vx^2 + vy^2`` where that is certain."""
-    if k.hi2 is not None and k.lo2 is not None:
-        moving = speed2 >= k.hi2
-        sure = speed2 <= k.lo2
-        sure |= moving
-        if sure.all():
-            return moving
+    moving = speed2 >= k.hi2
+    sure = speed2 <= k.lo2
+    sure |= moving
+    if sure.all():
+        return moving
     return np.asarray(np.hypot(vx, vy) >= k.hold)
 
 
@@ -521,19 +525,21 @@ def _sample_floats(k: _Constants, v_arr: FloatArray, a_arr: FloatArray,
     v = v_arr.tolist()
     a = a_arr.tolist()
     jerk = None if j_arr is None else j_arr.tolist()
-    m = len(v)
-    period = k.period
-    speed2 = [x[0] * x[0] + x[1] * x[1] for x in v]
-    lo2, hi2 = k.lo2, k.hi2
-    moving = [] if hi2 is None else [s >= hi2 for s in speed2]
-    if lo2 is None or not all(mv or s <= lo2 for mv, s in zip(moving, speed2, strict=True)):
-        moving = (np.hypot(v_arr[:, 0], v_arr[:, 1]) >= k.hold).tolist()
-    raw = np.arctan2(v_arr[:, 1], v_arr[:, 0]).tolist() if any(moving) else []
-    angle, rate, acc, ref, branch = [], [], [], [], []
-    for i in range(m):
+    period, lo2, hi2 = k.period, k.lo2, k.hi2
+    raw = np.arctan2(v_arr[:, 1], v_arr[:, 0]).tolist()
+    angle, rate, acc, ref, branch, held = [], [], [], [], [], []
+    for i, vi in enumerate(v):
+        vx, vy = vi[0], vi[1]
+        speed2 = vx * vx + vy * vy
+        if speed2 >= hi2:
+            moving = True
+        elif speed2 <= lo2:
+            moving = False
+        else:
+            moving = bool(np.hypot(vx, vy) >= k.hold)
         filled = state.ref[i]
         b = state.branch[i]
-        if moving[i]:
+        if moving:
             previous = filled
             filled = raw[i]
             if previous != previous:  # NaN: no heading yet, take this motion's
@@ -541,15 +547,13 @@ def _sample_floats(k: _Constants, v_arr: FloatArray, a_arr: FloatArray,
             jump = (previous - filled) / period
             if math.isfinite(jump):
                 b = b + float(round(jump))
-            vx, vy = v[i][0], v[i][1]
             ax, ay = a[i][0], a[i][1]
-            s2 = speed2[i]
             cross = vx * ay - vy * ax
-            rate_i = cross / s2
+            rate_i = cross / speed2
             if jerk is not None:
                 jx, jy = jerk[i][0], jerk[i][1]
-                acc_i = ((vx * jy - vy * jx) / s2
-                         - cross * ((vx * ax + vy * ay) * 2.0) / (s2 * s2))
+                acc_i = ((vx * jy - vy * jx) / speed2
+                         - cross * ((vx * ax + vy * ay) * 2.0) / (speed2 * speed2))
             elif dt is not None and math.isfinite(state.prev_rate[i]):
                 acc_i = (rate_i - state.prev_rate[i]) / dt
             else:
@@ -563,11 +567,12 @@ def _sample_floats(k: _Constants, v_arr: FloatArray, a_arr: FloatArray,
         acc.append(acc_i)
         ref.append(filled)
         branch.append(b)
+        held.append(not moving)
     ang = np.array(angle)
     cos, sin = np.cos(ang).tolist(), np.sin(ang).tolist()
     drive, drive_acc, rev = [], [], []
     radius = k.radius
-    for i in range(m):
+    for i in range(len(v)):
         if math.isfinite(angle[i]):
             ux, uy = cos[i], sin[i]
             drive.append((ux * v[i][0] + uy * v[i][1]) / radius)
@@ -577,7 +582,6 @@ def _sample_floats(k: _Constants, v_arr: FloatArray, a_arr: FloatArray,
             drive.append(0.0)
             drive_acc.append(0.0)
             rev.append(False)
-    held = [not mv for mv in moving]
     motion = _motion(angle + rate + acc + drive + drive_acc, held + rev, state.shape)
     return motion, _State(shape=state.shape, ref=ref, branch=branch, prev_rate=rate)
 
