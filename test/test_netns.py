@@ -1,0 +1,250 @@
+"""Several hosts: the suite split over Linux network namespaces, talking DDS over a bridge.
+
+The test builds its own network and removes it afterwards, even on failure: a "switch"
+namespace holding a bridge, and one namespace per host -- ``ctl`` (controller, observer,
+maneuver publisher), ``agv1``..``agv3`` (one driver each) and ``ops`` (the recorder) -- each
+joined to the bridge by a veth pair and given a private address 10.213.0.<k>/24. Nothing is
+added to the namespace the test runs in, so no traffic leaves the namespaces made here.
+
+Every host runs what a real machine would (``agvpm launch --only ...``) with
+``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`` and UDP as the only Fast DDS transport (the
+namespaces share /dev/shm, so with shared memory allowed the data could bypass the network).
+Discovery is tested two ways: multicast on the subnet, and unicast to ``ROS_STATIC_PEERS``
+with multicast switched off on every interface. The paper's maneuver 1 is played from
+``ctl``; the bag recorded in ``ops`` must hold every command, a setpoint stamped like each
+command for each AGV, and odometry from each driver ending where the inverse kinematics puts
+the AGVs; the interface counters show the traffic crossed the bridge.
+
+Skipped, with the reason, when network namespaces cannot be made (not root, no ``ip`` from
+iproute2, no bridge support).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import pathlib
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from agvpm_testing import Procs
+
+pytestmark = [pytest.mark.system, pytest.mark.slow]
+
+AGVS = (1, 2, 3)
+HOSTS = ('ctl', 'agv1', 'agv2', 'agv3', 'ops')
+SUBNET = '10.213.0'  # private addresses, only on the test's own bridge
+N_COMMANDS = 401  # paper maneuver 1 at 100 Hz
+
+
+def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(['ip', *args], capture_output=True, text=True, check=check,
+                          timeout=30)
+
+
+class Network:
+    """Namespaces ``<prefix><host>`` and a switch ``<prefix>sw``; :meth:`remove` undoes it.
+
+    Parameters
+    ----------
+    prefix : str
+        Start of every namespace name (unique per test run).
+    multicast : bool
+        Leave multicast on (route 224.0.0.0/4 on each host's interface); False switches it
+        off on every interface, so discovery can only use unicast peers.
+    """
+
+    def __init__(self, prefix: str, multicast: bool) -> None:
+        self.prefix = prefix
+        self.made: list[str] = []
+        self.switch = f'{prefix}sw'
+        self.address = {host: f'{SUBNET}.{k + 1}' for k, host in enumerate(HOSTS)}
+        try:
+            self._add(self.switch)
+            _ip('-n', self.switch, 'link', 'add', 'br0', 'type', 'bridge')
+            # the bridge forwards multicast to every port (no IGMP snooping needed)
+            _ip('-n', self.switch, 'link', 'set', 'br0', 'type', 'bridge', 'mcast_snooping',
+                '0')
+            _ip('-n', self.switch, 'link', 'set', 'br0', 'up')
+            for k, host in enumerate(HOSTS):
+                ns = self.ns(host)
+                self._add(ns)
+                # the pair is created in the switch with its peer directly in the host
+                _ip('-n', self.switch, 'link', 'add', f'p{k}', 'type', 'veth', 'peer', 'name',
+                    'eth0', 'netns', ns)
+                _ip('-n', self.switch, 'link', 'set', f'p{k}', 'master', 'br0')
+                _ip('-n', self.switch, 'link', 'set', f'p{k}', 'up')
+                _ip('-n', ns, 'link', 'set', 'lo', 'up')
+                _ip('-n', ns, 'addr', 'add', f'{self.address[host]}/24', 'dev', 'eth0')
+                if multicast:
+                    _ip('-n', ns, 'link', 'set', 'eth0', 'up')
+                    _ip('-n', ns, 'route', 'add', '224.0.0.0/4', 'dev', 'eth0')
+                else:
+                    _ip('-n', ns, 'link', 'set', 'eth0', 'multicast', 'off')
+                    _ip('-n', ns, 'link', 'set', 'eth0', 'up')
+        except BaseException:
+            self.remove()
+            raise
+
+    def ns(self, host: str) -> str:
+        return f'{self.prefix}{host}'
+
+    def _add(self, ns: str) -> None:
+        _ip('netns', 'add', ns)
+        self.made.append(ns)
+
+    def counters(self, host: str) -> tuple[int, int]:
+        """(received, sent) bytes of the host's interface."""
+        base = ['ip', 'netns', 'exec', self.ns(host), 'cat']
+        rx, tx = (int(subprocess.run([*base, f'/sys/class/net/eth0/statistics/{d}_bytes'],
+                                     capture_output=True, text=True, check=True).stdout)
+                  for d in ('rx', 'tx'))
+        return rx, tx
+
+    def remove(self) -> None:
+        """Delete every namespace made (their veth pairs and the bridge go with them)."""
+        for ns in reversed(self.made):
+            _ip('netns', 'del', ns, check=False)
+        self.made.clear()
+
+
+def _skip_reason() -> str | None:
+    if sys.platform != 'linux':
+        return 'network namespaces need Linux'
+    if shutil.which('ip') is None:
+        return "no 'ip' command: install the Debian package iproute2"
+    if os.geteuid() != 0:
+        return 'creating network namespaces needs root (CAP_SYS_ADMIN and CAP_NET_ADMIN)'
+    probe = f'agvpmprobe{os.getpid() % 100000}'
+    res = _ip('netns', 'add', probe, check=False)
+    if res.returncode != 0:
+        return f'cannot create a network namespace: {res.stderr.strip()}'
+    try:
+        res = _ip('-n', probe, 'link', 'add', 'br0', 'type', 'bridge', check=False)
+        if res.returncode != 0:
+            return f'cannot create a bridge: {res.stderr.strip()}'
+        res = _ip('-n', probe, 'link', 'add', 'v0', 'type', 'veth', 'peer', 'name', 'v1',
+                  check=False)
+        if res.returncode != 0:
+            return f'cannot create a veth pair: {res.stderr.strip()}'
+    finally:
+        _ip('netns', 'del', probe, check=False)
+    return None
+
+
+@pytest.fixture(params=['multicast', 'static_peers'])
+def network(request: pytest.FixtureRequest) -> Iterator[tuple[Network, str]]:
+    reason = _skip_reason()
+    if reason is not None:
+        pytest.skip(reason)
+    net = Network(f'agvpm{os.getpid() % 10000}', multicast=request.param == 'multicast')
+    try:
+        yield net, request.param
+    finally:
+        net.remove()
+
+
+def _env(net: Network, discovery: str) -> dict[str, str]:
+    env = dict(os.environ)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET'
+    env['FASTDDS_BUILTIN_TRANSPORTS'] = 'UDPv4'
+    if discovery == 'static_peers':
+        env['ROS_STATIC_PEERS'] = ';'.join(net.address[h] for h in HOSTS)
+    else:
+        env.pop('ROS_STATIC_PEERS', None)
+    return env
+
+
+def test_maneuver_across_network_namespaces(network: tuple[Network, str], procs: Procs,
+                                            tmp_path: pathlib.Path) -> None:
+    from agvpm_bringup.config import SuiteConfig, default_params_file
+    from agvpm_bringup.conversions import command_motion, quat
+    from agvpm_kinematics import platform_ik
+    from agvpm_kinematics.rotation import normalize_quat
+    from rosbags.highlevel import AnyReader
+    from test_bag_support import typestore
+
+    net, discovery = network
+    env = _env(net, discovery)
+    params = str(default_params_file())
+    py = sys.executable
+
+    def run(host: str, *args: str) -> subprocess.Popen[str]:
+        return procs.start(['ip', 'netns', 'exec', net.ns(host), py, *args], env=env)
+
+    launch = ['-m', 'agvpm_bringup.tools.launch', '--no-record', '--color', 'never']
+    bag = tmp_path / 'bag'
+    recorder = run('ops', '-m', 'agvpm_bringup.tools.record', '-o', str(bag))
+    hosts = {'ctl': run('ctl', *launch, '--only', 'controller,observer')}
+    for i in AGVS:
+        hosts[f'agv{i}'] = run(f'agv{i}', *launch, '--only', f'agv{i}')
+    before = {h: net.counters(h) for h in HOSTS}
+    maneuver = run('ctl', '-m', 'agvpm_bringup.nodes.maneuver', '--ros-args', '--params-file',
+                   params, '-p', 'maneuver:=paper1', '-p', 'rate_hz:=100.0',
+                   '-p', 'wait_for_subscribers:=60.0')
+    try:
+        maneuver.wait(timeout=120)
+    except subprocess.TimeoutExpired:
+        pytest.fail('the maneuver did not end:\n' + procs.log(maneuver))
+    log = procs.log(maneuver)
+    assert maneuver.returncode == 0, log
+    assert 'no subscriber' not in log, log  # the controller and the drivers were found
+    time.sleep(2.0)  # the AGVs settle on the last setpoint; odometry reaches the recorder
+    for host, proc in hosts.items():
+        assert proc.poll() is None, f'{host} died:\n' + procs.log(proc)
+    recorder.send_signal(signal.SIGINT)
+    assert recorder.wait(timeout=30) == 0, procs.log(recorder)
+    after = {h: net.counters(h) for h in HOSTS}
+
+    traffic = {h: (after[h][0] - before[h][0], after[h][1] - before[h][1]) for h in HOSTS}
+    print(f'\n{discovery}: bytes received / sent on each host during the maneuver: '
+          + ', '.join(f'{h} {rx / 1e3:.0f}/{tx / 1e3:.0f} kB' for h, (rx, tx) in traffic.items()))
+    # ctl sends every command to ops and 3 topics x 401 setpoints to each AGV host
+    for i in AGVS:
+        rx, tx = traffic[f'agv{i}']
+        assert rx > 401 * 3 * 100 and tx > 150 * 200, (f'agv{i}', rx, tx)
+    assert traffic['ops'][0] > traffic['agv1'][0], traffic
+
+    store = typestore()
+    msgs: dict[str, list[object]] = {}
+    with AnyReader([bag], default_typestore=store) as reader:
+        for conn, _t, raw in reader.messages():
+            msgs.setdefault(conn.topic, []).append(reader.deserialize(raw, conn.msgtype))
+    print(f'{discovery}: recorded ' + ', '.join(f'{t} {len(m)}' for t, m in sorted(msgs.items())))
+    commands = msgs.get('/platform/command', [])
+    assert len(commands) == N_COMMANDS
+
+    def stamp(m: object) -> int:
+        s = m.header.stamp  # type: ignore[attr-defined]
+        return int(s.sec) * 1_000_000_000 + int(s.nanosec)
+
+    command_stamps = [stamp(c) for c in commands]
+    for i in AGVS:
+        tracking = [stamp(s) for s in msgs.get(f'/agv{i}/setpoint', [])
+                    if s.mode == 0]  # type: ignore[attr-defined]  # MODE_TRACK
+        assert tracking == command_stamps, f'agv{i}: {len(tracking)} tracking setpoints'
+        assert len(msgs.get(f'/agv{i}/odom', [])) > 100, f'no odometry from agv{i}'
+    # the simulated AGVs end where the inverse kinematics puts them for the final pose
+    config = SuiteConfig.from_yaml(default_params_file())
+    last = commands[-1]
+    q_last = quat(last.pose.orientation)  # type: ignore[attr-defined]
+    m = command_motion(last, normalize_quat(q_last))  # type: ignore[arg-type]
+    b_final = platform_ik(config.chain.mechanism, m.q, m.R).b
+    errors = []
+    for k, i in enumerate(AGVS):
+        p = msgs[f'/agv{i}/odom'][-1].pose.pose.position  # type: ignore[attr-defined]
+        errors.append(math.hypot(p.x - b_final[k, 0], p.y - b_final[k, 1]))
+    print(f'{discovery}: final AGV position errors [mm]: '
+          + ', '.join(f'{e * 1e3:.3f}' for e in errors))
+    assert np.max(errors) < 2e-3
+
+
+if __name__ == '__main__':
+    sys.exit(subprocess.call([sys.executable, '-m', 'pytest', '-s', __file__]))
