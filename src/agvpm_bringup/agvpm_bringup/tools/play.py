@@ -235,9 +235,11 @@ class Player:
         self._first = self.start_ns
 
     def wait_for_subscribers(self, timeout: float) -> None:
-        """Wait up to ``timeout`` s until every publisher has a subscriber."""
+        """Wait up to ``timeout`` s until every publisher (``/clock`` too) has a subscriber."""
         deadline = time.monotonic() + timeout
         pubs = [t.publisher for t in self.topics.values()]
+        if self._clock_pub is not None:
+            pubs.append(self._clock_pub)
         while time.monotonic() < deadline and any(p.get_subscription_count() == 0
                                                   for p in pubs):
             time.sleep(0.02)
@@ -329,7 +331,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--restamp', action='store_true',
                         help='set header.stamp to the current time')
     parser.add_argument('--wait-subscribers', type=float, default=2.0, metavar='S',
-                        help='wait up to S s for a subscriber on every topic before starting')
+                        help='wait up to S s for a subscriber on every topic (and /clock) '
+                        'before starting')
     args = parser.parse_args(argv)
     if args.rate <= 0 or args.start_offset < 0 or args.clock < 0 or args.wait_subscribers < 0:
         parser.error('--rate must be > 0; --start-offset, --clock, --wait-subscribers >= 0')
