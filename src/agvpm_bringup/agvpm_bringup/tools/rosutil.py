@@ -49,6 +49,9 @@ def dict_to_message(cls: Any, data: dict[str, Any]) -> Any:
         current = getattr(msg, name)
         if isinstance(value, dict) and hasattr(current, 'get_fields_and_field_types'):
             setattr(msg, name, dict_to_message(type(current), value))
+        elif fields[name] in ('double', 'float') and isinstance(value, int) \
+                and not isinstance(value, bool):
+            setattr(msg, name, float(value))  # JSON 1 for a float field means 1.0
         else:
             setattr(msg, name, value)
     return msg
