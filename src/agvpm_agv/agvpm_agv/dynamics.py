@@ -63,6 +63,7 @@ what a synchro drive can produce.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -124,12 +125,64 @@ def _vector(name: str, value: ArrayLike, shape: tuple[int, ...]) -> FloatArray:
     arr = np.asarray(value, dtype=np.float64)
     if arr.shape[-1:] != (3,):
         raise ValueError(f'{name} must have a last axis of size 3, got {arr.shape}')
+    if arr.shape[:-1] == shape:
+        return arr
     try:
         return np.broadcast_to(arr, shape + (3,))
     except ValueError as exc:
         raise ValueError(
             f'{name} of shape {arr.shape} does not match the motion shape {shape}'
         ) from exc
+
+
+# Up to this many AGVs (one sample of the controller) the torques are computed on Python
+# floats, where numpy's per-call overhead would dominate; the same IEEE operations in the
+# same order, with numpy's cos and sin, give the same results.
+_FLOAT_AGVS = 16
+# Elements (samples x AGVs) per chunk of the array form.
+_CHUNK_ELEMENTS = 3 * 4096
+
+
+_LAST_COEFFICIENTS: tuple[AgvParams | None, tuple[float, float, float, float]] = (
+    None, (0.0, 0.0, 0.0, 0.0))
+
+
+def _coefficients(params: AgvParams) -> tuple[float, float, float, float]:
+    """3 I_a, r m_tot, r and 3 I_d of the closed form; the last parameter set is remembered
+    (parameters are frozen)."""
+    global _LAST_COEFFICIENTS
+    last_params, last = _LAST_COEFFICIENTS
+    if last_params is params:
+        return last
+    r = params.wheel_radius
+    coefficients = (3.0 * params.axial_inertia, r * params.total_mass, r, steer_inertia(params))
+    _LAST_COEFFICIENTS = (params, coefficients)
+    return coefficients
+
+
+def _torques_floats(angle: FloatArray, drive_acc: FloatArray, steer_acc: FloatArray,
+                    a: FloatArray, f: FloatArray, c_acc: float, c_mass: float, r: float,
+                    c_steer: float) -> AgvTorques:
+    """The closed form of :func:`agv_inverse_dynamics` for a few AGVs on Python floats."""
+    shape = angle.shape
+    n = angle.size
+    cos = np.cos(angle).ravel().tolist()
+    sin = np.sin(angle).ravel().tolist()
+    acc = a.reshape(n, 3).tolist()
+    force = f.reshape(n, 3).tolist()
+    out = []
+    for i, (dacc, ai, fi) in enumerate(zip(drive_acc.ravel().tolist(), acc, force,
+                                           strict=True)):
+        u_a = cos[i] * ai[0] + sin[i] * ai[1]
+        if not math.isfinite(ai[2]):
+            u_a = math.nan
+        u_f = cos[i] * fi[0] + sin[i] * fi[1]
+        if not math.isfinite(fi[2]):
+            u_f = math.nan
+        out.append(c_acc * dacc + c_mass * u_a - r * u_f)
+    out += [c_steer * x for x in steer_acc.ravel().tolist()]
+    tau = np.array(out).reshape((2,) + shape)
+    return AgvTorques(drive_torque=tau[0], steer_torque=tau[1])
 
 
 def agv_inverse_dynamics(
@@ -162,18 +215,47 @@ def agv_inverse_dynamics(
     leg force, gravity and any leg moment do no work along T and do not appear. NaN where
     ``motion.steer_angle`` is NaN (heading unknown).
     """
-    shape = np.shape(motion.steer_angle)
+    angle = np.asarray(motion.steer_angle, dtype=np.float64)
+    shape = angle.shape
     a = _vector('b_ddot', b_ddot, shape)
     f = _vector('leg_force', leg_force, shape)
-    r = params.wheel_radius
-    u = motion.rolling_direction
-    tau_theta = (
-        3.0 * params.axial_inertia * motion.drive_acceleration
-        + r * params.total_mass * np.einsum('...i,...i->...', u, a)
-        - r * np.einsum('...i,...i->...', u, f)
-    )
-    tau_psi = steer_inertia(params) * np.asarray(motion.steer_acceleration, dtype=np.float64)
+    c_acc, c_mass, r, c_steer = _coefficients(params)
+    drive_acc = np.asarray(motion.drive_acceleration, dtype=np.float64)
+    steer_acc = np.asarray(motion.steer_acceleration, dtype=np.float64)
+    if angle.size <= _FLOAT_AGVS:
+        return _torques_floats(angle, drive_acc, steer_acc, a, f, c_acc, c_mass, r, c_steer)
+    tau_theta = np.empty_like(angle)  # the layout of the motion (AGV-major from agv_ik)
+    # chunks along the leading (time) axis keep the temporaries in the cache
+    step = max(1, _CHUNK_ELEMENTS // max(1, angle[:1].size))
+    for i0 in range(0, shape[0], step):
+        block = slice(i0, i0 + step)
+        _drive_torque(angle[block], drive_acc[block], a[block], f[block], c_acc, c_mass, r,
+                      tau_theta[block])
+    tau_psi = c_steer * steer_acc
     return AgvTorques(drive_torque=tau_theta, steer_torque=tau_psi)
+
+
+def _drive_torque(angle: FloatArray, drive_acc: FloatArray, a: FloatArray, f: FloatArray,
+                  c_acc: float, c_mass: float, r: float, out: FloatArray) -> None:
+    """tau_theta of the closed form on arrays, written into ``out``."""
+    # u . x with u = (cos, sin, 0) the rolling direction; a non-finite z component makes
+    # it NaN, as 0 * z does in the 3-vector dot product.
+    cos, sin = np.cos(angle), np.sin(angle)
+    u_a = cos * a[..., 0]
+    u_f = cos * f[..., 0]
+    np.multiply(sin, a[..., 1], out=cos)
+    u_a += cos
+    np.multiply(sin, f[..., 1], out=cos)
+    u_f += cos
+    for dot, z in ((u_a, a[..., 2]), (u_f, f[..., 2])):
+        bad = ~np.isfinite(z)
+        if bad.any():
+            dot[bad] = np.nan
+    np.multiply(c_acc, drive_acc, out=out)
+    u_a *= c_mass
+    out += u_a
+    u_f *= r
+    out -= u_f
 
 
 def holding_torque(
