@@ -191,25 +191,142 @@ def test_streaming_controller_path_without_jerk(tmp_path: pathlib.Path) -> None:
     assert any(np.any(w.steer_acceleration[~np.isnan(w.steer_acceleration)] != 0)
                for w in windows)  # eq 24 is exercised
     # the command line gives the same, through a bag
+    executed = np.concatenate([w.executed for w in windows])
     bag = _write(tmp_path / 'in', c)
     out = tmp_path / 'out'
     assert _analyze(bag, '-o', out, '--no-copy-input') == 3  # refused commands: infeasible
     msgs = _read_output(out)
     setpoints = {_ns(m.header.stamp): m for _, m in msgs['/agv2/setpoint']}
-    assert len(setpoints) == n - 3
+    assert sorted(setpoints) == sorted(c.stamp_ns[executed].tolist())
     for k, res in expected.items():
-        if isinstance(res, str):
-            assert int(c.stamp_ns[k]) not in setpoints or k == 280
+        if isinstance(res, str) or not executed[k]:
             continue
         m = setpoints[int(c.stamp_ns[k])]
         _close(np.array([m.steer_angle, m.steer_acceleration, m.drive_rate]),
                np.array([res.motion.steer_angle[1], res.motion.steer_acceleration[1],
                          res.motion.drive_rate[1]]), f'bag command {k}', 1e-12)
     codes = [(m.code, m.state, m.commands_rejected) for _, m in msgs['/platform/status']]
-    assert codes[240] == ('bad_quaternion', 2, 1)
-    assert codes[260] == ('non_finite', 2, 2)
-    assert codes[280] == ('stamp_not_increasing', 2, 3)
-    assert codes[-1][2] == 3
+    for k, code in ((240, 'bad_quaternion'), (260, 'non_finite'),
+                    (280, 'stamp_not_increasing')):
+        assert codes[k][:2] == (code, 2) and codes[k][2] == codes[k - 1][2] + 1
+    assert codes[-1][2] == n - int(executed.sum())
+
+
+def _supervisor(config, commands):  # type: ignore[no-untyped-def]
+    """The live controller's decisions without ROS (``safety.Supervisor``, no ticks): per
+    command the published sample (None when refused) and the status code."""
+    from agvpm_bringup.governor import PlatformMotion
+    from agvpm_bringup.safety import Supervisor
+    from agvpm_kinematics.rotation import quat_to_matrix
+    sup = Supervisor(config)
+    c = commands
+    out = []
+    for k in range(len(c)):
+        jerk = bool(c.has_jerk[k])
+
+        def motion(unit, k=k, jerk=jerk):  # type: ignore[no-untyped-def]
+            return PlatformMotion(int(c.stamp_ns[k]) * 1e-9, c.q[k], quat_to_matrix(unit),
+                                  c.q_dot[k], c.omega[k], c.q_ddot[k], c.omega_dot[k],
+                                  c.q_dddot[k] if jerk else None,
+                                  c.omega_ddot[k] if jerk else None)
+        vectors = np.array([c.q_dot[k], c.omega[k], c.q_ddot[k], c.omega_dot[k],
+                            c.q_dddot[k], c.omega_ddot[k]])
+        res = sup.command(int(c.stamp_ns[k]), c.q[k], c.quat[k], vectors, motion,
+                          int(c.stamp_ns[k]) * 1e-9)
+        out.append((res.sample if res.from_command else None, sup.code))
+    return out
+
+
+@pytest.mark.parametrize('case', ['sample bag', 'too fast', 'stamp jitter', 'late start',
+                                  'stamp gap'])
+def test_decisions_equal_the_controllers(case: str) -> None:
+    """The analysis refuses the first command the controller (``safety.Supervisor``) refuses,
+    for the same reason, and publishes the same values for every command before."""
+    from agvpm_bringup.offline import analysis as an
+    from agvpm_bringup.offline.motions import takeoff_roll
+    from agvpm_kinematics import height_for_leg_angle, sample_times, segment
+    config = _config()
+    mech = config.chain.mechanism
+    rng = np.random.default_rng(23)
+    t = sample_times(100.0, 4.0)
+    high = (0.0, 0.0, height_for_leg_angle(mech, math.radians(60.0)))
+    if case == 'sample bag':
+        c = an.Commands.from_trajectory(takeoff_roll(mech, 100.0), START)
+    elif case == 'too fast':
+        c = an.Commands.from_trajectory(segment(t, 1.0, 3.0, high, np.eye(3), (1.7, 0, 0),
+                                                (0, 0, 0)), START)
+    elif case == 'stamp jitter':  # no jerk: eq 24 on uneven stamps, the limiter objects
+        c = an.Commands.from_trajectory(segment(t, 0.5, 3.5, high, np.eye(3), (0.5, 0.3, 0),
+                                                (0, 0, 0.3)), START)
+        stamps = c.stamp_ns + rng.integers(-3_000_000, 3_000_000, size=len(c))
+        stamps[0] = c.stamp_ns[0]
+        c = dataclasses.replace(c, stamp_ns=stamps, has_jerk=np.zeros(len(c), dtype=bool))
+    elif case == 'late start':  # already moving at the first command: the governor blends
+        c = an.Commands.from_trajectory(segment(t, 0.0, 2.0, high, np.eye(3), (0.3, 0, 0),
+                                                (0, 0, 0)), START).select(slice(50, None))
+    else:
+        c = an.Commands.from_trajectory(segment(t, 1.0, 3.0, high, np.eye(3), (0.3, 0, 0),
+                                                (0, 0, 0)), START)
+        c = c.select(np.r_[0:150, 180:len(c)])  # 0.31 s without commands
+    windows = []
+    result = an.analyze(c, config, sink=lambda w, _a: windows.append(w), window=64)
+    executed = np.concatenate([w.executed for w in windows])
+    codes = [result.status_table[k][0] for w in windows for k in w.code]
+    steer = np.concatenate([w.steer_angle for w in windows])
+    torque = np.concatenate([w.drive_torque for w in windows])
+    live = _supervisor(config, c)
+    live_first = next((k for k, (s, _) in enumerate(live) if s is None), None)
+    first = None if executed.all() else int(np.argmax(~executed))
+    assert first == live_first
+    if first is not None:
+        assert codes[first] == live[first][1]
+    for k in range(len(c) if first is None else first):
+        sample, code = live[k]
+        if case == 'late start':
+            continue  # the controller publishes its blend (status 'blending'), not the command
+        assert code == codes[k]
+        _close(np.concatenate([sample.steer_angle, sample.drive_torque]),
+               np.concatenate([steer[k], torque[k]]), f'command {k}', 1e-12)
+    expected = {'sample bag': None, 'too fast': 'agv_speed_limit',
+                'stamp jitter': 'setpoint_jump', 'late start': None, 'stamp gap': 'stamp_gap'}
+    assert (None if first is None else codes[first]) == expected[case]
+    assert result.feasible == (expected[case] is None)
+    if case == 'late start':
+        assert result.report['warnings'] == {'blending': 1}
+
+
+def test_vectorised_limiter_equals_the_controllers_per_sample() -> None:
+    """``setpoint_jumps`` over a whole stream equals ``SetpointLimiter.problem`` asked sample
+    by sample (each sample then committed), on a stream where it objects often."""
+    from agvpm_bringup.governor import PlatformMotion
+    from agvpm_bringup.offline import analysis as an
+    from agvpm_bringup.safety import SetpointLimiter, SetpointLimits, solve
+    from agvpm_dynamics.chain import solve_trajectory
+    from agvpm_kinematics import height_for_leg_angle, sample_times, segment
+    config = _config()
+    mech = config.chain.mechanism
+    rng = np.random.default_rng(24)
+    t = sample_times(100.0, 4.0)
+    traj = segment(t, 0.5, 3.5, (0.0, 0.0, height_for_leg_angle(mech, math.radians(60.0))),
+                   np.eye(3), (0.5, 0.3, 0.0), (0.0, 0.0, 0.3))
+    t = t + rng.uniform(-3e-3, 3e-3, size=t.shape) * (np.arange(t.size) > 0)
+    # with the jerk (exact steer acceleration) the chain does not depend on the stamps
+    res = solve_trajectory(config.chain, traj, np.zeros(3))
+    limits = SetpointLimits.from_config(config)
+    cur = an.WheelStates.of(res, t)
+    jumps = an.setpoint_jumps(limits, cur, *cur.shifted(None))
+    limiter = SetpointLimiter(limits, config.chain.agv)
+    stepper = config.chain_stepper(np.zeros(3))
+    found = []
+    for k in range(t.size):
+        m = PlatformMotion(float(t[k]), traj.q[k], traj.R[k], traj.q_dot[k], traj.omega[k],
+                           traj.q_ddot[k], traj.omega_dot[k], traj.q_dddot[k],
+                           traj.omega_ddot[k])
+        out = solve(stepper, m, config.workspace)
+        found.append(limiter.problem(out, float(t[k])) is not None)
+        limiter.commit(out, float(t[k]))
+    assert 5 < sum(found) < t.size - 5  # the stream exercises both answers
+    np.testing.assert_array_equal(jumps.any(axis=-1), np.array(found))
 
 
 def test_look_ahead_equals_the_library_default() -> None:
@@ -268,7 +385,13 @@ def test_infeasible_motion_where_and_by_how_much(tmp_path: pathlib.Path) -> None
     assert check['worst'] == pytest.approx(float(speed.max()), rel=1e-12)
     assert check['worst_t'] == pytest.approx(float(t[np.argmax(speed.max(axis=1))]), abs=1e-9)
     assert check['margin'] == pytest.approx(1.5 - float(speed.max()), rel=1e-9)
-    assert all(c['ok'] for c in report['checks'] if c['name'] != 'agv_speed')
+    others = {c['name']: c for c in report['checks'] if c['name'] != 'agv_speed'}
+    # the final limiter also bounds the drive rate: it objects within the same span only
+    continuity = others.pop('setpoint_continuity')
+    span = check['spans'][0]
+    assert all(span['start_t'] <= s['start_t'] and s['end_t'] <= span['end_t']
+               for s in continuity['spans'])
+    assert all(c['ok'] for c in others.values())
     assert report['refusals'] == {'agv_speed_limit': int(over.size)}
     msgs = _read_output(out)
     stamps = START + np.round(t * 1e9).astype(np.int64)

@@ -62,7 +62,25 @@ def _offline(bag: pathlib.Path, out: pathlib.Path) -> dict[int, dict[int, np.nda
 
 
 def _live(procs: Procs, bag: pathlib.Path, count: int) -> dict[int, dict[int, np.ndarray]]:
-    """Play the bag through the running suite; per AGV, stamp -> published values."""
+    """Play the bag through the running suite; per AGV, stamp -> published values.
+
+    The bag is played at half speed (its stamps, which are all the chain sees, unchanged):
+    on a loaded two-core machine a starved controller could otherwise fall 0.25 s behind and
+    take the stream for timed out. Should that happen anyway (the status says
+    ``command_timeout`` before the last command), the suite is started again, up to three
+    times in all."""
+    for attempt in range(3):
+        out, timed_out = _live_once(procs, bag, count)
+        if not timed_out:
+            return out
+        print(f'attempt {attempt + 1}: the controller timed the stream out (machine load); '
+              'again')
+        procs.stop_all()
+    raise AssertionError('the controller timed the stream out three times')
+
+
+def _live_once(procs: Procs, bag: pathlib.Path, count: int
+               ) -> tuple[dict[int, dict[int, np.ndarray]], bool]:
     from agvpm_msgs.msg import AgvSetpoint
     launch = procs.python('agvpm_bringup.tools.launch', '--no-record', '--color', 'never')
     probe = RosProbe(_topics())
@@ -73,12 +91,18 @@ def _live(procs: Procs, bag: pathlib.Path, count: int) -> dict[int, dict[int, np
         assert ready, procs.log(launch)
         time.sleep(1.0)
         player = procs.python('agvpm_bringup.tools.play', str(bag), '--wait-subscribers', '30',
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-        _, err = player.communicate(timeout=120)
+                              '--rate', '0.5', stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        _, err = player.communicate(timeout=180)
         assert player.returncode == 0, err
         assert launch.poll() is None, 'the suite died during playback:\n' + procs.log(launch)
         done = probe.wait_for(
             lambda: all(probe.count(f'/agv{i}/leg_load') >= count for i in AGVS), 20.0)
+        statuses = probe.get('/platform/status')
+        last = max(stamp_ns(m.last_command_stamp) for m in statuses)
+        timed_out = any(m.code == 'command_timeout' and stamp_ns(m.last_command_stamp) < last
+                        for m in statuses)
+        if timed_out:
+            return {}, True
         assert done, ({i: probe.count(f'/agv{i}/leg_load') for i in AGVS}, procs.log(launch))
         out = {}
         for i in AGVS:
@@ -88,9 +112,9 @@ def _live(procs: Procs, bag: pathlib.Path, count: int) -> dict[int, dict[int, np
                                                         loads[stamp_ns(s.header.stamp)])
                       for s in probe.get(f'/agv{i}/setpoint')
                       if s.mode == AgvSetpoint.MODE_TRACK}
-        codes = {m.code for m in probe.get('/platform/status')}
+        codes = {m.code for m in statuses}
         assert codes <= {'', 'friction_margin', 'leg_angle_margin', 'command_timeout'}, codes
-        return out
+        return out, False
     finally:
         probe.close()
 

@@ -18,16 +18,23 @@ each command, in windows of samples instead of one callback per command:
    :class:`agvpm_dynamics.chain.ChainStepper` computes it in the controller (``solve_trajectory``
    itself needs uniform sampling there, so the eq 24 term and the torques it feeds are
    recomputed from the chain's steer rates);
-3. ``agvpm_kinematics.workspace_check`` and the controller's decision per command
-   (``agvpm_bringup.safety.assess``: the first violated limit refuses it; a friction or leg
-   angle margin below 10 % / 2 deg marks it LIMITED), vectorised;
+3. ``agvpm_kinematics.workspace_check`` and the controller's decision per command, as
+   ``agvpm_bringup.safety.Supervisor`` makes it in TRACK mode, vectorised: a stamp more
+   than ``command_timeout`` after the previous one (``governor.gap_problem``), then
+   ``safety.assess`` (reach, workspace, the chain's flags, a non-finite result), then the
+   final setpoint limiter (``safety.SetpointLimiter.problem``: each AGV setpoint reachable
+   from the last within the steer and drive limits; the first one at rest); the first
+   reason refuses the command. A friction or leg-angle margin below 10 % / 2 deg marks it
+   LIMITED (``ChainOutputs.warning``);
 4. the feasibility report: for every limit the worst value against the limit, where (AGV,
    time) and the time spans of every violation.
 
 The numbers equal the live controller's for every command it executes. After a refused
 command the live controller brakes and blends back into the stream (``governor``), which
-this analysis does not replay: it reports what each command itself needs. Pure numpy (and
-the library packages).
+this analysis does not replay: it reports what each command itself needs, the limiter
+comparing it with the command before. A stream that does not start at rest is blended into
+from rest by the controller; the analysis marks its first command LIMITED (``blending``) and
+does not replay the blend either. Pure numpy (and the library packages).
 """
 
 from __future__ import annotations
@@ -43,8 +50,8 @@ from numpy.typing import ArrayLike, NDArray
 from agvpm_agv import agv_inverse_dynamics, first_motion_heading
 from agvpm_bringup.config import SuiteConfig
 from agvpm_bringup.pose_filter import PoseDifferentiator
-from agvpm_bringup.safety import _FLAG_REASONS
-from agvpm_dynamics.chain import ChainResult, _flags, solve_trajectory
+from agvpm_bringup.safety import SetpointLimiter, SetpointLimits, reach_bound
+from agvpm_dynamics.chain import ChainFlags, ChainResult, _flags, solve_trajectory
 from agvpm_kinematics import matrix_to_quat, normalize_quat, platform_ik, quat_to_matrix
 from agvpm_kinematics import workspace_check
 from agvpm_kinematics.workspace import WorkspaceCheck
@@ -56,11 +63,23 @@ BoolArray = NDArray[np.bool_]
 OK, LIMITED, REJECTED = 0, 1, 2
 #: validation codes of ``governor.validate_command``, by number (0: valid)
 INVALID_CODES = ('', 'non_finite', 'bad_quaternion', 'stamp_not_increasing')
-#: ``safety.assess`` codes in order of precedence: the chain flags, then the workspace, then
-#: a non-finite result; then the warnings of ``ChainOutputs.warning``
-REFUSAL_CODES = tuple(code for code, _ in _FLAG_REASONS.values()) + (
-    'leg_angle_limit', 'agv_clearance', 'non_finite_result')
-WARNING_CODES = ('friction_margin', 'leg_angle_margin')
+#: chain flag -> status code of the controller (``safety._FLAG_REASONS``)
+FLAG_CODES = {'unreachable': 'unreachable', 'ill_conditioned': 'ill_conditioned',
+              'lift_off': 'lift_off', 'friction_exceeded': 'friction_limit',
+              'speed_exceeded': 'agv_speed_limit',
+              'acceleration_exceeded': 'agv_acceleration_limit',
+              'steer_rate_exceeded': 'steer_rate_limit',
+              'steer_acceleration_exceeded': 'steer_acceleration_limit',
+              'drive_torque_exceeded': 'drive_torque_limit',
+              'steer_torque_exceeded': 'steer_torque_limit'}
+#: the controller's refusals of a valid command, in its order of precedence
+#: (``safety.Supervisor``): a stamp gap (``governor.gap_problem``), then ``safety.assess``
+#: -- reach, the workspace, the chain's flags, a non-finite result -- then the final
+#: setpoint limiter (``SetpointLimiter.problem``)
+REFUSAL_CODES = ('stamp_gap', 'unreachable', 'leg_angle_limit', 'agv_clearance',
+                 *(FLAG_CODES[name] for name in ChainFlags.NAMES if name != 'unreachable'),
+                 'non_finite_result', 'setpoint_jump')
+WARNING_CODES = ('friction_margin', 'leg_angle_margin', 'blending')
 WINDOW = 65536
 
 
@@ -385,12 +404,19 @@ def status_reason(code: str, legs: int, config: SuiteConfig) -> str:
         'non_finite_result': 'the chain gave a non-finite value for this command',
         'friction_margin': f'required friction near the limit {max_mu:g}',
         'leg_angle_margin': 'leg elevation near the minimum',
+        'stamp_gap': 'command stamp more than command_timeout after the last executed one',
+        'setpoint_jump': f'AGV(s) {legs_text}: the setpoint cannot follow the last one within '
+                         'the AGV limits',
+        'unreachable': f'the platform pose is out of reach of leg(s) {legs_text}',
+        'ill_conditioned': 'the leg forces are ill-conditioned (singular pose)',
+        'lift_off': f'leg(s) {legs_text} would lift off their AGVs',
+        'blending': 'the stream does not start at rest: the controller blends into it',
     }
     if code in texts:
         return texts[code]
-    for flag_code, text in _FLAG_REASONS.values():
-        if flag_code == code:
-            return text.format(legs=legs_text, mu='', max_mu=max_mu)
+    if code.endswith('_limit'):
+        what = code[:-len('_limit')].replace('agv_', '').replace('_', ' ')
+        return f'AGV(s) {legs_text} would exceed the {what} limit'
     raise KeyError(code)
 
 
@@ -400,43 +426,64 @@ def _mask(flags: BoolArray) -> NDArray[np.uint8]:
             | flags[:, 2].astype(np.uint8) << 2)
 
 
-def decide(config: SuiteConfig, res: ChainResult, ws: WorkspaceCheck
-           ) -> tuple[NDArray[np.int16], NDArray[np.uint8], NDArray[np.int16]]:
-    """``safety.assess`` and ``ChainOutputs.warning`` for a batch of samples.
+def decide(config: SuiteConfig, res: ChainResult, ws: WorkspaceCheck, gap: FloatArray,
+           jumps: BoolArray) -> tuple[NDArray[np.int16], NDArray[np.uint8], NDArray[np.int16]]:
+    """The controller's decision for a batch of consecutive valid commands.
+
+    Parameters
+    ----------
+    config : SuiteConfig
+    res : ChainResult
+        The chain for the commands, batch (n,).
+    ws : WorkspaceCheck
+        Its workspace check.
+    gap : ndarray, shape (n,)
+        Time since the previous executed command [s] (NaN for the first).
+    jumps : ndarray of bool, shape (n, 3)
+        The final limiter finds the AGV's setpoint unreachable from the last one
+        (:func:`setpoint_jumps`).
 
     Returns
     -------
     refusal : ndarray of int16, shape (n,)
-        Index into :data:`REFUSAL_CODES` of the first violated limit, -1 when executed.
+        Index into :data:`REFUSAL_CODES` of the first reason to refuse, -1 when executed.
     legs : ndarray of uint8, shape (n,)
-        AGVs (bit mask) of that limit.
+        AGVs (bit mask) of that reason.
     warning : ndarray of int16, shape (n,)
-        Index into :data:`WARNING_CODES` of an executed sample's small margin, -1 when none.
+        Index into :data:`WARNING_CODES` of an executed sample's small margin
+        (``ChainOutputs.warning``), -1 when none.
     """
     n = res.t.shape[0]
     refusal = np.full(n, -1, dtype=np.int16)
     legs = np.zeros(n, dtype=np.uint8)
+    code_of = {c: k for k, c in enumerate(REFUSAL_CODES)}
 
-    def apply(code: int, per_leg: BoolArray | None, per_sample: BoolArray) -> None:
+    def apply(code: str, per_leg: BoolArray | None, per_sample: BoolArray) -> None:
         hit = (refusal < 0) & per_sample
-        refusal[hit] = code
+        refusal[hit] = code_of[code]
         if per_leg is not None:
             legs[hit] = _mask(per_leg)[hit]
 
     flags = res.flags
-    for code, name in enumerate(_FLAG_REASONS):
+    with np.errstate(invalid='ignore'):
+        apply('stamp_gap', None, gap > config.governor.command_timeout)
+    unreachable = np.asarray(flags.unreachable)
+    apply('unreachable', unreachable, unreachable.any(axis=-1))
+    ws_unreachable = np.asarray(ws.unreachable)
+    low = np.asarray(ws.leg_angle_low) & ~ws_unreachable
+    apply('leg_angle_limit', low, low.any(axis=-1))
+    close = np.asarray(ws.agv_distance_low) & ~ws_unreachable.any(axis=-1)[:, None]
+    apply('agv_clearance', None, close.any(axis=-1))
+    for name in ChainFlags.NAMES:
+        if name == 'unreachable':
+            continue
         value = np.asarray(getattr(flags, name))
         if value.ndim == 2:
-            apply(code, value, value.any(axis=-1))
+            apply(FLAG_CODES[name], value, value.any(axis=-1))
         else:
-            apply(code, None, value)
-    base = len(_FLAG_REASONS)
-    unreachable = np.asarray(ws.unreachable)
-    low = np.asarray(ws.leg_angle_low) & ~unreachable
-    apply(base, low, low.any(axis=-1))
-    close = np.asarray(ws.agv_distance_low) & ~unreachable.any(axis=-1)[:, None]
-    apply(base + 1, None, close.any(axis=-1))
-    apply(base + 2, None, ~np.asarray(flags.ok) | ~_finite(res))
+            apply(FLAG_CODES[name], None, value)
+    apply('non_finite_result', None, ~np.asarray(flags.ok) | ~_finite(res))
+    apply('setpoint_jump', jumps, jumps.any(axis=-1))
     warning = np.full(n, -1, dtype=np.int16)
     with np.errstate(invalid='ignore'):
         mu_warn = np.max(res.forces.mu, axis=-1) > 0.9 * config.chain.limits.max_mu
@@ -445,6 +492,102 @@ def decide(config: SuiteConfig, res: ChainResult, ws: WorkspaceCheck
     warning[leg_warn & (refusal < 0)] = 1
     warning[mu_warn & (refusal < 0)] = 0
     return refusal, legs, warning
+
+
+@dataclasses.dataclass(frozen=True)
+class WheelStates:
+    """Published wheel states of a batch of samples (what ``safety.WheelState`` holds for one).
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+        Command time [s].
+    steer_angle, steer_rate, drive_rate, drive_acceleration : ndarray, shape (n, 3)
+        [rad, rad/s, rad/s, rad/s^2].
+    b, b_dot : ndarray, shape (n, 3, 3)
+        AGV point and velocity, world [m, m/s].
+    """
+
+    t: FloatArray
+    steer_angle: FloatArray
+    steer_rate: FloatArray
+    drive_rate: FloatArray
+    drive_acceleration: FloatArray
+    b: FloatArray
+    b_dot: FloatArray
+
+    @classmethod
+    def of(cls, res: ChainResult, t: FloatArray) -> WheelStates:
+        mo = res.motion
+        assert res.ik.b_dot is not None
+        return cls(t, mo.steer_angle, mo.steer_rate, mo.drive_rate, mo.drive_acceleration,
+                   res.ik.b, res.ik.b_dot)
+
+    def shifted(self, before: WheelStates | None) -> tuple[WheelStates, BoolArray]:
+        """The state before each sample: ``before`` (one sample), then samples 0..n-2; and
+        which samples have one (False: the first setpoint ever)."""
+        n = self.t.shape[0]
+        has = np.ones(n, dtype=bool)
+        if before is None:
+            before = WheelStates(*(np.full_like(getattr(self, f.name)[:1], np.nan)
+                                   for f in dataclasses.fields(self)))
+            has[0] = False
+        return WheelStates(*(np.concatenate([getattr(before, f.name)[-1:],
+                                             getattr(self, f.name)[:-1]])
+                             for f in dataclasses.fields(self))), has
+
+
+def setpoint_jumps(limits: SetpointLimits, cur: WheelStates, prev: WheelStates,
+                   has_prev: BoolArray) -> BoolArray:
+    """``SetpointLimiter.problem`` (TRACK mode, with its start-from-rest exception) for a
+    batch: per sample and AGV, True where the controller's final limiter refuses ``cur``
+    after ``prev``.
+
+    Parameters
+    ----------
+    limits : agvpm_bringup.safety.SetpointLimits
+    cur, prev : WheelStates
+        The samples and the published sample before each.
+    has_prev : ndarray of bool, shape (n,)
+        False for the first setpoint ever (which must be at rest).
+
+    Returns
+    -------
+    ndarray of bool, shape (n, 3)
+    """
+    lim = limits
+    eps = SetpointLimiter.SLACK
+    r = lim.wheel_radius
+    with np.errstate(invalid='ignore'):
+        dt = (cur.t - prev.t)[:, None]
+        a_s, j_d = lim.max_steer_acceleration, lim.max_drive_jerk
+        d_rate = cur.steer_rate - prev.steer_rate
+        d_acc = cur.drive_acceleration - prev.drive_acceleration
+        heading_off = cur.steer_angle - prev.steer_angle - 0.5 * dt * (cur.steer_rate
+                                                                       + prev.steer_rate)
+        drive_off = cur.drive_rate - prev.drive_rate - 0.5 * dt * (cur.drive_acceleration
+                                                                   + prev.drive_acceleration)
+        b_off = cur.b - prev.b - 0.5 * dt[..., None] * (cur.b_dot + prev.b_dot)
+        heading_bad = np.abs(heading_off) > reach_bound(a_s, dt, d_rate) + eps * (
+            1 + np.abs(cur.steer_angle))
+        drive_bad = np.abs(drive_off) > reach_bound(j_d, dt, d_acc) + eps * (
+            1 + np.abs(cur.drive_rate))
+        presteering = (np.abs(prev.drive_rate) * r < lim.rest_speed) & (prev.steer_rate == 0.0)
+        heading_bad &= ~presteering
+        starting = np.abs(cur.drive_rate) * r <= (lim.rest_speed + lim.max_acceleration * dt) * (
+            1 + eps)
+        drive_bad &= ~(presteering & starting)
+        bad = ((np.abs(cur.steer_rate) > lim.max_steer_rate * (1 + eps) + eps)
+               | (np.abs(d_rate) > a_s * dt * (1 + eps) + eps) | heading_bad
+               | (np.abs(cur.drive_rate) > lim.max_drive_rate * (1 + eps) + eps)
+               | (np.abs(cur.drive_acceleration) > lim.max_drive_acceleration * (1 + eps) + eps)
+               | (np.abs(d_acc) > j_d * dt * (1 + eps) + eps) | drive_bad
+               | (np.sqrt(np.sum(b_off[..., :2] ** 2, axis=-1))
+                  > 0.25 * lim.max_acceleration * dt * dt + eps)
+               | ~(dt > 0.0))
+        first = ((np.abs(cur.drive_rate) * r > lim.rest_speed)
+                 | (np.abs(cur.steer_rate) > eps))
+    return np.where(has_prev[:, None], bad, first)
 
 
 def _finite(res: ChainResult) -> BoolArray:
@@ -489,6 +632,7 @@ class Check:
 CHECKS = (
     Check('command', 'command valid (finite, unit quaternion, increasing stamp)', '', '',
           'sample'),
+    Check('stamp_gap', 'time since the previous executed command', 's', 'max', 'sample'),
     Check('reach', 'platform pose within reach of the legs', '', '', 'agv'),
     Check('leg_angle', 'leg elevation above the floor', 'deg', 'min', 'agv'),
     Check('agv_distance', 'distance between two AGVs', 'm', 'min', 'pair'),
@@ -502,6 +646,8 @@ CHECKS = (
     Check('drive_torque', 'drive torque tau_theta', 'N m', 'max', 'agv'),
     Check('steer_torque', 'steer torque tau_psi', 'N m', 'max', 'agv'),
     Check('finite', 'every chain output finite', '', '', 'agv'),
+    Check('setpoint_continuity', 'each AGV setpoint reachable from the last within the steer '
+          'and drive rate, acceleration and jerk limits (the final limiter)', '', '', 'agv'),
 )
 CHECK_INDEX = {c.name: i for i, c in enumerate(CHECKS)}
 
@@ -509,7 +655,8 @@ CHECK_INDEX = {c.name: i for i, c in enumerate(CHECKS)}
 def check_limits(config: SuiteConfig) -> dict[str, float]:
     """The limit of every check with a value, in the unit of the check."""
     lim = config.chain.agv_limits
-    return {'leg_angle': math.degrees(config.workspace.min_leg_angle),
+    return {'stamp_gap': config.governor.command_timeout,
+            'leg_angle': math.degrees(config.workspace.min_leg_angle),
             'agv_distance': config.workspace.min_agv_distance,
             'conditioning': config.chain.limits.max_condition, 'lift_off': 0.0,
             'friction': config.chain.limits.max_mu, 'agv_speed': lim.max_speed,
@@ -518,16 +665,21 @@ def check_limits(config: SuiteConfig) -> dict[str, float]:
             'drive_torque': lim.max_drive_torque, 'steer_torque': lim.max_steer_torque}
 
 
-def check_values(config: SuiteConfig, res: ChainResult, ws: WorkspaceCheck
-                 ) -> dict[str, tuple[FloatArray | None, BoolArray]]:
+def check_values(config: SuiteConfig, res: ChainResult, ws: WorkspaceCheck, gap: FloatArray,
+                 jumps: BoolArray) -> dict[str, tuple[FloatArray | None, BoolArray]]:
     """Per check: the value per AGV (or pair, or sample) in the check's unit, and where it
-    is violated -- the chain's and the workspace check's own flags, so that the report
-    decides exactly as the controller does."""
+    is violated -- the chain's, the workspace check's and the limiter's own flags, so that
+    the report decides exactly as the controller does (``gap``, ``jumps``: see
+    :func:`decide`)."""
     f, mo, tq, fl = res.forces, res.motion, res.torques, res.flags
     assert res.ik.b_dot is not None
     b_dot = res.ik.b_dot
     r = config.chain.agv.wheel_radius
+    with np.errstate(invalid='ignore'):
+        gap_bad = gap > config.governor.command_timeout
     return {
+        'stamp_gap': (gap, gap_bad),
+        'setpoint_continuity': (None, jumps),
         'reach': (None, np.asarray(fl.unreachable)),
         'leg_angle': (np.degrees(res.ik.elevation), np.asarray(ws.leg_angle_low)),
         'agv_distance': (np.asarray(ws.agv_distance), np.asarray(ws.agv_distance_low)),
@@ -721,6 +873,8 @@ def analyze(commands: Commands, config: SuiteConfig,
     first_refusal: dict[str, Any] | None = None
     first_motion: FloatArray = np.full(3, -1.0)  # heading step at each AGV's first motion
     carry = {'rejected': 0, 'last_stamp': 0, 'mu': 0.0, 'elevation': 0.0, 'steer': heading}
+    limits = SetpointLimits.from_config(config)
+    last_state: WheelStates | None = None  # the last solved sample
     t0 = int(commands.stamp_ns[0])
     violated[:, 0] = invalid != 0
     for start in range(0, n, window):
@@ -742,9 +896,22 @@ def analyze(commands: Commands, config: SuiteConfig,
                 res = runner.solve(start + index, bool(jerk[part[0]]))
                 ws = workspace_check(config.chain.mechanism, res.ik, config.workspace)
                 _store(arrays, index, res)
-                r, lg, w = decide(config, res, ws)
+                cur = WheelStates.of(res, commands.stamp_ns[start + index] * 1e-9)
+                prev, has_prev = cur.shifted(last_state)
+                jumps = setpoint_jumps(limits, cur, prev, has_prev)
+                gap = cur.t - prev.t
+                blend = last_state is None and not _settled(config, commands,
+                                                            start + int(index[0]))
+                if blend:
+                    # the governor blends from rest into a stream that is already moving
+                    jumps[0] = False
+                last_state = WheelStates(*(getattr(cur, f.name)[-1:]
+                                           for f in dataclasses.fields(cur)))
+                r, lg, w = decide(config, res, ws, gap, jumps)
+                if blend and r[0] < 0:
+                    w[0] = WARNING_CODES.index('blending')
                 refusal[index], legs[index], warning[index] = r, lg, w
-                for name, (value, bad) in check_values(config, res, ws).items():
+                for name, (value, bad) in check_values(config, res, ws, gap, jumps).items():
                     j = CHECK_INDEX[name]
                     _accumulate(worst[name], value, CHECKS[j].sense, start + index)
                     bad2 = bad if bad.ndim == 2 else bad[:, None]
@@ -807,6 +974,18 @@ def analyze(commands: Commands, config: SuiteConfig,
                               first_refusal, heading_text, first_motion, max_spans)
     analysis.feasible = bool(analysis.report['feasible'])
     return analysis
+
+
+def _settled(config: SuiteConfig, commands: Commands, k: int) -> bool:
+    """The governor's test of the first command: at rest (else it blends into the stream)."""
+    p = config.governor
+
+    def norm(x: FloatArray) -> float:
+        return math.sqrt(float(x @ x))
+    return (norm(commands.q_dot[k]) <= p.blend_velocity_tolerance
+            and norm(commands.omega[k]) <= p.blend_velocity_tolerance
+            and norm(commands.q_ddot[k]) <= p.blend_acceleration_tolerance
+            and norm(commands.omega_dot[k]) <= p.blend_acceleration_tolerance)
 
 
 def _count(counts: dict[str, int], name: str, hit: BoolArray) -> None:

@@ -15,9 +15,10 @@ the controller's refusal rules, no ROS graph) and writes
   ``/platform/status`` -- stamped with the command stamps, plus the commands
   (:mod:`agvpm_bringup.offline.outputs`);
 * the feasibility report, printed and as JSON (default ``<OUT_BAG>.feasibility.json``):
-  per limit (leg angle, AGV spacing, reach, conditioning, lift-off, friction, AGV speed and
-  acceleration, steer rate and acceleration, drive and steer torque) the worst value against
-  the limit, the AGV and time of it, and the time spans of every violation.
+  per limit (valid commands, stamp gaps, reach, leg angle, AGV spacing, conditioning,
+  lift-off, friction, AGV speed and acceleration, steer rate and acceleration, drive and
+  steer torque, finite outputs, and the controller's final setpoint limiter) the worst value
+  against the limit, the AGV and time of it, and the time spans of every violation.
 
 The wheel headings start as the controller starts them: ``initial_heading_deg`` of the
 parameter file (0) unless ``--initial-heading-deg`` or ``--look-ahead`` (each AGV's first
@@ -143,7 +144,8 @@ _LABELS = {'leg_angle': 'leg elevation', 'agv_distance': 'AGV spacing',
            'agv_acceleration': 'AGV acceleration', 'steer_rate': 'steer rate',
            'steer_acceleration': 'steer acceleration', 'drive_torque': 'drive torque',
            'steer_torque': 'steer torque', 'command': 'valid commands', 'reach': 'reach',
-           'finite': 'finite outputs'}
+           'finite': 'finite outputs', 'stamp_gap': 'stamp gap',
+           'setpoint_continuity': 'setpoint continuity'}
 
 
 def _fmt(value: Any) -> str:
