@@ -374,6 +374,7 @@ def look_ahead_heading(config: SuiteConfig, commands: Commands, accepted: NDArra
         R = quat_to_matrix(normalize_quat(commands.quat[index]))
         ik = platform_ik(mech, commands.q[index], R, commands.q_dot[index],
                          commands.omega[index])
+        assert ik.b_dot is not None
         head = first_motion_heading(config.chain.agv, ik.b_dot, time_axis=True)
         out = np.where(np.isnan(out), head, out)
         if not np.isnan(out).any():
@@ -422,8 +423,9 @@ def status_reason(code: str, legs: int, config: SuiteConfig) -> str:
 
 def _mask(flags: BoolArray) -> NDArray[np.uint8]:
     """(n, 3) bool -> (n,) bit mask of the legs."""
-    return (flags[:, 0].astype(np.uint8) | flags[:, 1].astype(np.uint8) << 1
-            | flags[:, 2].astype(np.uint8) << 2)
+    out = (flags[:, 0].astype(np.uint8) | flags[:, 1].astype(np.uint8) << 1
+           | flags[:, 2].astype(np.uint8) << 2)
+    return out.astype(np.uint8)
 
 
 def decide(config: SuiteConfig, res: ChainResult, ws: WorkspaceCheck, gap: FloatArray,
@@ -458,7 +460,7 @@ def decide(config: SuiteConfig, res: ChainResult, ws: WorkspaceCheck, gap: Float
     legs = np.zeros(n, dtype=np.uint8)
     code_of = {c: k for k, c in enumerate(REFUSAL_CODES)}
 
-    def apply(code: str, per_leg: BoolArray | None, per_sample: BoolArray) -> None:
+    def apply(code: str, per_leg: Any, per_sample: Any) -> None:
         hit = (refusal < 0) & per_sample
         refusal[hit] = code_of[code]
         if per_leg is not None:
@@ -469,10 +471,11 @@ def decide(config: SuiteConfig, res: ChainResult, ws: WorkspaceCheck, gap: Float
         apply('stamp_gap', None, gap > config.governor.command_timeout)
     unreachable = np.asarray(flags.unreachable)
     apply('unreachable', unreachable, unreachable.any(axis=-1))
-    ws_unreachable = np.asarray(ws.unreachable)
+    ws_unreachable: BoolArray = np.asarray(ws.unreachable, dtype=bool)
     low = np.asarray(ws.leg_angle_low) & ~ws_unreachable
     apply('leg_angle_limit', low, low.any(axis=-1))
-    close = np.asarray(ws.agv_distance_low) & ~ws_unreachable.any(axis=-1)[:, None]
+    any_unreachable: BoolArray = np.asarray(ws_unreachable.any(axis=-1), dtype=bool)
+    close = np.asarray(ws.agv_distance_low) & ~any_unreachable[:, None]
     apply('agv_clearance', None, close.any(axis=-1))
     for name in ChainFlags.NAMES:
         if name == 'unreachable':
@@ -568,9 +571,11 @@ def setpoint_jumps(limits: SetpointLimits, cur: WheelStates, prev: WheelStates,
         drive_off = cur.drive_rate - prev.drive_rate - 0.5 * dt * (cur.drive_acceleration
                                                                    + prev.drive_acceleration)
         b_off = cur.b - prev.b - 0.5 * dt[..., None] * (cur.b_dot + prev.b_dot)
-        heading_bad = np.abs(heading_off) > reach_bound(a_s, dt, d_rate) + eps * (
+        # (reach_bound is written for one sample; it is elementwise, dt may be an array)
+        dt_any: Any = dt
+        heading_bad = np.abs(heading_off) > reach_bound(a_s, dt_any, d_rate) + eps * (
             1 + np.abs(cur.steer_angle))
-        drive_bad = np.abs(drive_off) > reach_bound(j_d, dt, d_acc) + eps * (
+        drive_bad = np.abs(drive_off) > reach_bound(j_d, dt_any, d_acc) + eps * (
             1 + np.abs(cur.drive_rate))
         presteering = (np.abs(prev.drive_rate) * r < lim.rest_speed) & (prev.steer_rate == 0.0)
         heading_bad &= ~presteering
@@ -872,7 +877,8 @@ def analyze(commands: Commands, config: SuiteConfig,
     warnings: dict[str, int] = {}
     first_refusal: dict[str, Any] | None = None
     first_motion: FloatArray = np.full(3, -1.0)  # heading step at each AGV's first motion
-    carry = {'rejected': 0, 'last_stamp': 0, 'mu': 0.0, 'elevation': 0.0, 'steer': heading}
+    carry_rejected, carry_stamp, carry_mu, carry_elevation = 0, 0, 0.0, 0.0
+    carry_steer: FloatArray | None = heading
     limits = SetpointLimits.from_config(config)
     last_state: WheelStates | None = None  # the last solved sample
     t0 = int(commands.stamp_ns[0])
@@ -896,7 +902,8 @@ def analyze(commands: Commands, config: SuiteConfig,
                 res = runner.solve(start + index, bool(jerk[part[0]]))
                 ws = workspace_check(config.chain.mechanism, res.ik, config.workspace)
                 _store(arrays, index, res)
-                cur = WheelStates.of(res, commands.stamp_ns[start + index] * 1e-9)
+                cur = WheelStates.of(res, np.asarray(commands.stamp_ns[start + index] * 1e-9,
+                                                     dtype=np.float64))
                 prev, has_prev = cur.shifted(last_state)
                 jumps = setpoint_jumps(limits, cur, prev, has_prev)
                 gap = cur.t - prev.t
@@ -923,11 +930,11 @@ def analyze(commands: Commands, config: SuiteConfig,
                     if first_motion[i] < 0 and moved[:, i].any():
                         k = int(np.argmax(moved[:, i]))
                         before = (res.motion.steer_angle[k - 1, i] if k > 0
-                                  else carry['steer'][i] if carry['steer'] is not None
+                                  else carry_steer[i] if carry_steer is not None
                                   else math.nan)
                         first_motion[i] = abs(math.degrees(res.motion.steer_angle[k, i]
                                                            - before))
-                carry['steer'] = res.motion.steer_angle[-1]
+                carry_steer = res.motion.steer_angle[-1]
         executed = solved & (refusal < 0)
         # status fields, as the controller fills them
         state = np.where(executed, np.where(warning >= 0, LIMITED, OK), REJECTED)
@@ -952,16 +959,16 @@ def analyze(commands: Commands, config: SuiteConfig,
                              'stamp_ns': int(commands.stamp_ns[start + k]),
                              'code': analysis.status_table[code[k]][0],
                              'reason': analysis.status_table[code[k]][1]}
-        rejected = carry['rejected'] + np.cumsum(~executed)
+        rejected = carry_rejected + np.cumsum(~executed)
         stamps = commands.stamp_ns[start:stop]
-        last = _forward_fill(np.where(solved, stamps, -1), carry['last_stamp'])
+        last = _forward_fill(np.where(solved, stamps, -1), carry_stamp)
         with np.errstate(invalid='ignore'):
             mu_max = np.max(arrays['mu'], axis=-1)
             elev_min = np.min(arrays['elevation'], axis=-1)
-        mu_last = _forward_fill_float(mu_max, executed, carry['mu'])
-        elev_last = _forward_fill_float(elev_min, executed, carry['elevation'])
-        carry.update(rejected=int(rejected[-1]), last_stamp=int(last[-1]),
-                     mu=float(mu_last[-1]), elevation=float(elev_last[-1]))
+        mu_last = _forward_fill_float(mu_max, executed, carry_mu)
+        elev_last = _forward_fill_float(elev_min, executed, carry_elevation)
+        carry_rejected, carry_stamp = int(rejected[-1]), int(last[-1])
+        carry_mu, carry_elevation = float(mu_last[-1]), float(elev_last[-1])
         if sink is not None:
             sink(Window(start=start, commands=commands.select(slice(start, stop)),
                         solved=solved, executed=executed, state=state, code=code,

@@ -408,7 +408,9 @@ class BlockBagWriter:
         count = len(block.dtype.names or ()) // 2
         topics = [int(block[f'h{j}']['channel'][0]) - 1 for j in range(count)]
         itemsize = block.dtype.itemsize
-        head_offsets = [block.dtype.fields[f'h{j}'][1] for j in range(len(topics))]
+        fields = block.dtype.fields
+        assert fields is not None
+        head_offsets = [int(fields[f'h{j}'][1]) for j in range(len(topics))]
         log_time = block['h0']['log_time'].astype(np.int64)
         for topic in topics:
             self.counts[topic] += n

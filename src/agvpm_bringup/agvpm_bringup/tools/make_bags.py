@@ -60,14 +60,15 @@ def write_command_bag(directory: str | pathlib.Path, commands: an.Commands,
         rows: list[bytes | None] = [None] * len(commands)
         for k, frame in enumerate(frames):
             sel = np.flatnonzero(index == k)
-            data = lay.encode(sel.size, commands.fields(sel), {'header.frame_id': bytes(frame)})
-            for i, row in zip(sel.tolist(), data, strict=True):
+            encoded = lay.encode(sel.size, commands.fields(sel),
+                                 {'header.frame_id': bytes(frame)})
+            for i, row in zip(sel.tolist(), encoded, strict=True):
                 rows[i] = row.tobytes()
         log = commands.log_time_ns.tolist()
         stamp = commands.stamp_ns.tolist()
-        for k, data in enumerate(rows):
-            assert data is not None
-            writer.write(topic_id, log[k], stamp[k], data, sequence=k + 1)
+        for k, payload in enumerate(rows):
+            assert payload is not None
+            writer.write(topic_id, log[k], stamp[k], payload, sequence=k + 1)
     finally:
         writer.close()
     return len(commands)

@@ -100,6 +100,11 @@ def _vec(fields: dict[str, NDArray[Any]], prefix: str) -> FloatArray:
     return np.stack([fields[f'{prefix}.{c}'].astype(np.float64) for c in 'xyz'], axis=-1)
 
 
+def _seconds(stamp_ns: NDArray[np.int64], origin: int) -> FloatArray:
+    """Stamps relative to ``origin`` [ns] in seconds."""
+    return np.asarray((stamp_ns - origin) * 1e-9, dtype=np.float64)
+
+
 def _read(bag: Bag, topic: str, type_name: str) -> tuple[NDArray[np.int64],
                                                           dict[str, NDArray[Any]]]:
     if topic not in bag.topics:
@@ -150,19 +155,19 @@ def series_from_bag(bag: Bag, name: str) -> Series | None:
         ks, kl, kt = keep(ts), keep(tl), keep(tt)
         empty3 = np.zeros((0, 3))
         agvs.append(AgvSeries(
-            t_setpoint=(ts[ks] - origin) * 1e-9,
+            t_setpoint=_seconds(ts[ks], origin),
             b=_vec(sp, 'position')[ks] if sp else empty3,
             b_dot=_vec(sp, 'velocity')[ks] if sp else empty3,
             steer_rate=sp['steer_rate'][ks] if sp else np.zeros(0),
-            t_load=(tl[kl] - origin) * 1e-9,
+            t_load=_seconds(tl[kl], origin),
             force=_vec(ld, 'force')[kl] if ld else empty3,
             mu=ld['friction_required'][kl] if ld else np.zeros(0),
             elevation=ld['leg_elevation'][kl] if ld else np.zeros(0),
-            t_torque=(tt[kt] - origin) * 1e-9,
+            t_torque=_seconds(tt[kt], origin),
             drive_torque=tq['drive_torque'][kt] if tq else np.zeros(0),
             steer_torque=tq['steer_torque'][kt] if tq else np.zeros(0)))
     if commands is not None:
-        t_platform, q = (commands[0] - origin) * 1e-9, commands[1]
+        t_platform, q = _seconds(commands[0], origin), commands[1]
     else:
         t_platform, q = np.zeros(0), np.zeros((0, 3))
     return Series(name, agvs, t_platform, q, 'bag')
@@ -174,7 +179,7 @@ def series_from_analysis(commands: an.Commands, config: SuiteConfig, heading: An
     windows: list[an.Window] = []
     an.analyze(commands, config, heading, sink=lambda w, _a: windows.append(w))
     origin = int(commands.stamp_ns[0])
-    t = (commands.stamp_ns - origin) * 1e-9
+    t = _seconds(commands.stamp_ns, origin)
     executed = np.concatenate([w.executed for w in windows])
 
     def cat(field: str) -> FloatArray:
