@@ -181,3 +181,38 @@ def test_straight_line_acceleration_by_hand():
     expected = r * params.total_mass * 2.0 + 3 * params.axial_inertia * 2.0 / r
     np.testing.assert_allclose(tau.drive_torque, expected, rtol=1e-12)
     assert tau.steer_torque == 0.0
+
+
+def test_one_sample_equals_batch():
+    """Per-sample calls (the controller's) give the batch's torques bit for bit, NaN where
+    the heading is unknown or a vertical component is not finite (it is dotted with 0)."""
+    rng = np.random.default_rng(33)
+    params = AgvParams(wheel_inertia_axial=2e-5, body_mass=0.9)
+    shape = (40, 3)
+    m = random_motion(rng, shape)
+    m.steer_angle[3, 1] = np.nan
+    b_ddot = rng.normal(0, 2, shape + (3,))
+    f = rng.normal(0, 5, shape + (3,))
+    b_ddot[5, 0, 2] = np.inf
+    f[7, 2, 2] = np.nan
+    batch = agv_inverse_dynamics(params, m, b_ddot, f)
+    with np.errstate(invalid='ignore'):
+        general = agv_inverse_dynamics_newton_euler(params, m, b_ddot, f)
+    nan = np.zeros(shape, dtype=bool)
+    nan[3, 1] = nan[5, 0] = nan[7, 2] = True
+    np.testing.assert_array_equal(np.isnan(batch.drive_torque), nan)
+    np.testing.assert_array_equal(np.isnan(general.drive_torque), nan)
+    np.testing.assert_allclose(batch.drive_torque[~nan], general.drive_torque[~nan],
+                               rtol=1e-12, atol=1e-15)
+    for k in range(shape[0]):
+        one = agv_inverse_dynamics(params, m[k], b_ddot[k], f[k])
+        np.testing.assert_array_equal(one.drive_torque, batch.drive_torque[k])
+        np.testing.assert_array_equal(one.steer_torque, batch.steer_torque[k])
+        scalar = agv_inverse_dynamics(params, m[k, 2], b_ddot[k, 2], f[k, 2])
+        assert np.shape(scalar.drive_torque) == ()
+        np.testing.assert_array_equal(scalar.drive_torque, batch.drive_torque[k, 2])
+    # a leg force broadcast over the samples
+    tau = agv_inverse_dynamics(params, m, b_ddot, f[0, 0])
+    np.testing.assert_array_equal(
+        tau.drive_torque, agv_inverse_dynamics(params, m, b_ddot,
+                                               np.broadcast_to(f[0, 0], f.shape)).drive_torque)

@@ -266,3 +266,173 @@ def test_input_validation():
         tracker.update(np.zeros((2, 3)), np.zeros((2, 3)), dt=0.1)
     with pytest.raises(ValueError, match='dt is required'):
         tracker.update(np.zeros((3, 3)), np.zeros((3, 3)))
+
+
+def _stop_and_go(rng, n, n_agv=3):
+    """Random walk of headings with stops (exactly 0, below and at hold_speed) and reversals
+    in stretches of random length, shape (n, n_agv, 3) each for b_dot, b_ddot, b_dddot."""
+    heading = np.cumsum(rng.normal(0.0, 0.05, (n, n_agv)), axis=0)
+    speed = 0.3 + 0.1 * np.sin(np.cumsum(rng.normal(0.0, 0.1, (n, n_agv)), axis=0))
+    edges = np.sort(rng.integers(0, n, (12, n_agv)), axis=0)
+    for k in range(0, 12, 2):  # rests, some spanning whole chunks
+        for i in range(n_agv):
+            speed[edges[k, i]:edges[k + 1, i], i] = rng.choice([0.0, 1e-4, 1e-3 * (1 - 1e-16)])
+    flips = rng.random((n, n_agv)) < 0.002
+    speed *= np.where(np.cumsum(flips, axis=0) % 2, -1.0, 1.0)  # drive direction reversals
+    b_dot = np.stack([speed * np.cos(heading), speed * np.sin(heading), 0 * speed], -1)
+    b_ddot = rng.normal(0.0, 1.0, b_dot.shape)
+    b_dddot = rng.normal(0.0, 10.0, b_dot.shape)
+    return b_dot, b_ddot, b_dddot
+
+
+@pytest.mark.parametrize('use_jerk', [True, False])
+@pytest.mark.parametrize('reverse', [True, False])
+def test_long_trajectory_equals_streaming(use_jerk, reverse):
+    """Across the evaluation chunks of a long trajectory: stops, restarts and reversals."""
+    rng = np.random.default_rng(31)
+    params = AgvParams(reverse_drive=reverse)
+    n = 3 * 4096 + 17
+    b_dot, b_ddot, b_dddot = _stop_and_go(rng, n)
+    b_dot[100:103] = [[1e-3, 0.0, 0.0], [6e-4, 8e-4, 0.0], [0.0, -1e-3, 0.0]]  # at hold_speed
+    b_dot[4000:12300] *= 1e-4  # all AGVs at rest for whole chunks, after turns and reversals
+    jerk = b_dddot if use_jerk else None
+    dt = 1e-3
+    traj = type('T', (), {'b_dot': b_dot, 'b_ddot': b_ddot, 'b_dddot': b_dddot})
+    for heading in (np.array([0.4, 2.0, -7.0]), None):
+        batch = agv_ik(params, b_dot, b_ddot, jerk, dt=dt, initial_heading=heading)
+        seed = heading if heading is not None else first_motion_heading(params, b_dot)
+        streamed, tracker = _stream(params, traj, use_jerk, dt, seed)
+        _assert_motion_equal(batch, _Fields(streamed))
+        np.testing.assert_array_equal(tracker.heading, batch.steer_angle[-1])
+        assert batch.held.any() and (~batch.held).any()
+        if reverse:
+            assert batch.reversed.any() and (~batch.reversed).any()
+        rest = batch[9000]
+        assert rest.held.all() and (rest.reversed.any() or (abs(rest.steer_angle) > np.pi).any())
+
+
+def _reference_ik(params, b_dot, b_ddot, b_dddot, dt, heading):
+    """The rules of the module docstring for one AGV, one sample after the other, (N, 3)."""
+    period = np.pi if params.reverse_drive else 2.0 * np.pi
+    r = params.wheel_radius
+    out = {name: [] for name in ('steer_angle', 'steer_rate', 'steer_acceleration',
+                                 'drive_rate', 'drive_acceleration', 'held', 'reversed')}
+    ref, branch, prev_rate = heading, 0.0, np.nan
+    for k in range(len(b_dot)):
+        (vx, vy), (ax, ay) = b_dot[k, :2], b_ddot[k, :2]
+        moving = np.hypot(vx, vy) >= params.hold_speed
+        if moving:
+            raw = np.arctan2(vy, vx)  # eq 20
+            if np.isnan(ref):
+                ref = raw
+            jump = (ref - raw) / period  # nearest branch to the previous heading
+            branch += np.round(jump) if np.isfinite(jump) else 0.0
+            ref = raw
+            speed2 = vx * vx + vy * vy
+            cross = vx * ay - vy * ax
+            rate = cross / speed2  # eq 22
+            if b_dddot is not None:
+                jx, jy = b_dddot[k, :2]
+                acc = (vx * jy - vy * jx) / speed2 - cross * (2.0 * (vx * ax + vy * ay)) / (
+                    speed2 * speed2)
+            else:
+                acc = (rate - prev_rate) / dt if np.isfinite(prev_rate) else 0.0  # eq 24
+        else:
+            rate = acc = 0.0
+        angle = ref + branch * period
+        known = np.isfinite(angle)
+        ux, uy = np.cos(angle), np.sin(angle)
+        out['steer_angle'].append(angle)
+        out['steer_rate'].append(rate)
+        out['steer_acceleration'].append(acc)
+        out['drive_rate'].append((ux * vx + uy * vy) / r if known else 0.0)
+        out['drive_acceleration'].append((ux * ax + uy * ay) / r if known else 0.0)
+        out['held'].append(not moving)
+        out['reversed'].append(bool(params.reverse_drive and known and branch % 2 == 1))
+        prev_rate = rate
+    return {name: np.array(v) for name, v in out.items()}
+
+
+@pytest.mark.parametrize('reverse', [True, False])
+def test_equals_sample_by_sample_reference(reverse):
+    rng = np.random.default_rng(41)
+    params = AgvParams(reverse_drive=reverse)
+    b_dot, b_ddot, b_dddot = _stop_and_go(rng, 5000, n_agv=2)
+    for jerk, dt in ((b_dddot, None), (None, 1e-3)):
+        batch = agv_ik(params, b_dot, b_ddot, jerk, dt=dt, initial_heading=[np.nan, 0.3])
+        for i, heading in enumerate((first_motion_heading(params, b_dot[:, 0], time_axis=True),
+                                     0.3)):
+            ref = _reference_ik(params, b_dot[:, i], b_ddot[:, i],
+                                None if jerk is None else jerk[:, i], dt, heading)
+            _assert_motion_equal(batch[:, i], _Fields(ref))
+
+
+def test_hold_threshold_is_hypot():
+    """Held exactly where np.hypot(b_dot_x, b_dot_y) < hold_speed, at the threshold too."""
+    params = AgvParams(hold_speed=1e-3)
+    h = params.hold_speed
+    speeds = np.array([np.nextafter(h, 0), h, np.nextafter(h, 1), h * (1 - 1e-13),
+                       h * (1 + 1e-13), 0.5 * h, 2 * h, 0.0, 1.0, 1.0])
+    angle = np.linspace(0.1, 6.0, speeds.size)
+    b_dot = np.stack([speeds * np.cos(angle), speeds * np.sin(angle), 0 * speeds], -1)
+    b_dot[-2] = [np.inf, np.nan, 0.0]  # hypot(inf, nan) = inf: moving
+    b_dot[-1] = [np.nan, 1.0, 0.0]
+    expect_held = ~(np.hypot(b_dot[:, 0], b_dot[:, 1]) >= h)
+    zeros = np.zeros_like(b_dot)
+    with np.errstate(invalid='ignore'):
+        batch = agv_ik(params, b_dot, zeros, zeros, initial_heading=0.0, time_axis=True)
+        np.testing.assert_array_equal(batch.held, expect_held)
+        tracker = SteerTracker(params, initial_heading=np.zeros(1))
+        for k in range(len(b_dot)):
+            m = tracker.update(b_dot[k:k + 1], zeros[k:k + 1], zeros[k:k + 1])
+            assert m.held[0] == expect_held[k]
+            _assert_motion_equal(m, batch[k:k + 1])
+    # a hold speed whose square is not a normal number: np.hypot decides everywhere
+    tiny = AgvParams(hold_speed=1e-170)
+    v = np.array([[2e-170, 0.0, 0.0], [1e-171, 0.0, 0.0], [1e-169, 1e-169, 0.0]])
+    m = agv_ik(tiny, v, np.zeros_like(v), np.zeros_like(v))
+    np.testing.assert_array_equal(m.held, [False, True, False])
+
+
+@pytest.mark.parametrize('shape', [(), (1,), (20,), (4, 5)])
+def test_batch_shapes_stream_and_single(shape):
+    """Any batch shape S; more AGVs than the float path takes go through arrays."""
+    rng = np.random.default_rng(51)
+    n = 300
+    m = int(np.prod(shape))
+    b_dot, b_ddot, _ = _stop_and_go(rng, n, n_agv=m)
+    b_dot, b_ddot = (x.reshape((n,) + shape + (3,)) for x in (b_dot, b_ddot))
+    params = AgvParams()
+    heading = rng.uniform(-4.0, 4.0, shape)
+    batch = agv_ik(params, b_dot, b_ddot, dt=1e-3, initial_heading=heading, time_axis=True)
+    assert batch.steer_angle.shape == (n,) + shape
+    tracker = SteerTracker(params, initial_heading=heading)
+    for k in range(n):
+        _assert_motion_equal(tracker.update(b_dot[k], b_ddot[k], dt=1e-3), batch[k])
+    for k in (1, 150, n - 1):
+        single = agv_ik(params, b_dot[k], b_ddot[k], dt=1e-3,
+                        initial_heading=batch.steer_angle[k - 1], time_axis=False)
+        np.testing.assert_array_equal(single.steer_angle, batch.steer_angle[k])
+        np.testing.assert_array_equal(single.held, batch.held[k])
+
+
+def test_non_finite_and_degenerate_inputs_stream_like_the_batch():
+    """NaN and inf rates, a zero dt and speeds whose square underflows: the one-sample
+    evaluation (Python floats, numpy where a float would raise) equals the batch."""
+    rng = np.random.default_rng(61)
+    b_dot, b_ddot, b_dddot = _stop_and_go(rng, 400)
+    b_dot[rng.random(b_dot.shape) < 0.01] = np.nan
+    b_ddot[rng.random(b_ddot.shape) < 0.01] = np.inf
+    with np.errstate(invalid='ignore', divide='ignore', over='ignore'):
+        for params in (AgvParams(), AgvParams(hold_speed=1e-170)):
+            if params.hold_speed < 1e-100:
+                b_dot[::7, 1, :2] = 1e-165  # moving, but |b_dot|^2 underflows to 0
+            batch = agv_ik(params, b_dot, b_ddot, b_dddot, initial_heading=0.2)
+            tracker = SteerTracker(params, initial_heading=0.2)
+            for k in range(len(b_dot)):
+                _assert_motion_equal(tracker.update(b_dot[k], b_ddot[k], b_dddot[k]), batch[k])
+        params = AgvParams()
+        tracker = SteerTracker(params, initial_heading=0.2)
+        tracker.update(b_dot[0], b_ddot[0], dt=1e-3)
+        m = tracker.update(b_dot[1], b_ddot[1], dt=0.0)  # numpy's inf/NaN, no exception
+        assert not np.isfinite(m.steer_acceleration[~m.held]).any()
