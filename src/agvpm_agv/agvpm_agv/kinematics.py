@@ -525,10 +525,12 @@ def _sample_floats(k: _Constants, v_arr: FloatArray, a_arr: FloatArray,
     v = v_arr.tolist()
     a = a_arr.tolist()
     jerk = None if j_arr is None else j_arr.tolist()
-    period, lo2, hi2 = k.period, k.lo2, k.hi2
+    period, lo2, hi2, hold = k.period, k.lo2, k.hi2, k.hold
+    isfinite = math.isfinite
     raw = np.arctan2(v_arr[:, 1], v_arr[:, 0]).tolist()
     angle, rate, acc, ref, branch, held = [], [], [], [], [], []
-    for i, vi in enumerate(v):
+    for i, (vi, ai, filled, b, prev_rate) in enumerate(
+            zip(v, a, state.ref, state.branch, state.prev_rate, strict=True)):
         vx, vy = vi[0], vi[1]
         speed2 = vx * vx + vy * vy
         if speed2 >= hi2:
@@ -536,31 +538,28 @@ def _sample_floats(k: _Constants, v_arr: FloatArray, a_arr: FloatArray,
         elif speed2 <= lo2:
             moving = False
         else:
-            moving = bool(np.hypot(vx, vy) >= k.hold)
-        filled = state.ref[i]
-        b = state.branch[i]
+            moving = bool(np.hypot(vx, vy) >= hold)
         if moving:
             previous = filled
             filled = raw[i]
             if previous != previous:  # NaN: no heading yet, take this motion's
                 previous = filled
             jump = (previous - filled) / period
-            if math.isfinite(jump):
+            # a step rint(jump) of (+-) 0 leaves b as it is (b is never -0.0)
+            if not -0.5 < jump < 0.5 and isfinite(jump):
                 b = b + float(round(jump))
-            ax, ay = a[i][0], a[i][1]
+            ax, ay = ai[0], ai[1]
             cross = vx * ay - vy * ax
             rate_i = cross / speed2
             if jerk is not None:
                 jx, jy = jerk[i][0], jerk[i][1]
                 acc_i = ((vx * jy - vy * jx) / speed2
                          - cross * ((vx * ax + vy * ay) * 2.0) / (speed2 * speed2))
-            elif dt is not None and math.isfinite(state.prev_rate[i]):
-                acc_i = (rate_i - state.prev_rate[i]) / dt
+            elif dt is not None and isfinite(prev_rate):
+                acc_i = (rate_i - prev_rate) / dt
             else:
                 acc_i = 0.0
-        else:
-            # held: filled = previous = ref, a zero (or, unknown, a NaN) jump: no step
-            b = b + 0.0
+        else:  # held: filled = previous = ref, a zero (or, unknown, a NaN) jump: no step
             rate_i = acc_i = 0.0
         angle.append(filled + b * period)
         rate.append(rate_i)
@@ -571,13 +570,12 @@ def _sample_floats(k: _Constants, v_arr: FloatArray, a_arr: FloatArray,
     ang = np.array(angle)
     cos, sin = np.cos(ang).tolist(), np.sin(ang).tolist()
     drive, drive_acc, rev = [], [], []
-    radius = k.radius
-    for i in range(len(v)):
-        if math.isfinite(angle[i]):
-            ux, uy = cos[i], sin[i]
-            drive.append((ux * v[i][0] + uy * v[i][1]) / radius)
-            drive_acc.append((ux * a[i][0] + uy * a[i][1]) / radius)
-            rev.append(k.reverse and branch[i] % 2.0 == 1.0)
+    radius, reverse = k.radius, k.reverse
+    for vi, ai, angle_i, ux, uy, b in zip(v, a, angle, cos, sin, branch, strict=True):
+        if isfinite(angle_i):
+            drive.append((ux * vi[0] + uy * vi[1]) / radius)
+            drive_acc.append((ux * ai[0] + uy * ai[1]) / radius)
+            rev.append(reverse and b % 2.0 == 1.0)
         else:
             drive.append(0.0)
             drive_acc.append(0.0)
