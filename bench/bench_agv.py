@@ -6,9 +6,11 @@ copies; ``agv_inverse_dynamics`` on the result. Single sample: ``SteerTracker.up
 the samples of the trajectory one after the other (the controller's path), ``agv_ik`` on one
 sample, and ``agv_inverse_dynamics`` on one sample.
 
-Each figure is measured in several rounds; the median over the rounds is printed with the
-spread (min - max). Single-sample rounds time a loop of many calls and report the time per
-call. The load average is printed before and after: the machine may be shared.
+Each figure is measured in several rounds; the median of the wall-clock time over the rounds
+is printed with its spread (min - max), and the median of the CPU time of the benchmark
+thread, which waiting for a busy CPU does not inflate. Single-sample rounds time a loop of
+many calls and report the time per call. The load average is printed before and after:
+the machine may be shared.
 
 Usage: python bench/bench_agv.py [--samples N] [--rounds K] [--calls M] [--layout L]
 """
@@ -39,27 +41,31 @@ def _spread(values: Sequence[float], scale: float, unit: str) -> str:
             f'max {max(values) * scale:7.2f})')
 
 
-def _batch_rounds(fn: Callable[[], object], rounds: int) -> list[float]:
+def _batch_rounds(fn: Callable[[], object], rounds: int) -> tuple[list[float], list[float]]:
+    """Wall-clock and thread CPU times of ``fn()``, one value per round."""
     fn()  # warm up
-    out = []
+    wall, cpu = [], []
     for _ in range(rounds):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.thread_time()
         fn()
-        out.append(time.perf_counter() - start)
-    return out
+        cpu.append(time.thread_time() - start_cpu)
+        wall.append(time.perf_counter() - start)
+    return wall, cpu
 
 
-def _loop_rounds(fn: Callable[[int], object], calls: int, rounds: int) -> list[float]:
-    """Per-call time of ``fn(k)`` for k = 0..calls-1, one value per round."""
+def _loop_rounds(fn: Callable[[int], object], calls: int,
+                 rounds: int) -> tuple[list[float], list[float]]:
+    """Per-call wall-clock and CPU time of ``fn(k)`` for k = 0..calls-1, one per round."""
     for k in range(min(calls, 200)):
         fn(k)
-    out = []
+    wall, cpu = [], []
     for _ in range(rounds):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.thread_time()
         for k in range(calls):
             fn(k)
-        out.append((time.perf_counter() - start) / calls)
-    return out
+        cpu.append((time.thread_time() - start_cpu) / calls)
+        wall.append((time.perf_counter() - start) / calls)
+    return wall, cpu
 
 
 def main() -> None:
@@ -100,9 +106,10 @@ def main() -> None:
     print(f'\nbatched, {n} samples x 3 AGVs, layout {args.layout} '
           f'(median of {args.rounds} rounds)')
     for name, fn in batched.items():
-        ts = _batch_rounds(fn, args.rounds)
+        ts, cpu = _batch_rounds(fn, args.rounds)
         rate = n / statistics.median(ts)
-        print(f'  {name:34s}{_spread(ts, 1e3, "ms")}  {rate:12,.0f} samples/s')
+        print(f'  {name:34s}{_spread(ts, 1e3, "ms")}  {rate:12,.0f} samples/s'
+              f'  cpu {statistics.median(cpu) * 1e3:7.2f} ms')
 
     # Single samples: the (3, 3) arrays platform_ik returns for one pose.
     m_calls = min(args.calls, n)
@@ -127,18 +134,18 @@ def main() -> None:
     }
     print(f'\nsingle sample, 3 AGVs ({m_calls} consecutive samples per round, '
           f'median of {args.rounds} rounds)')
-    for name, fn in single.items():
+    for name, call in single.items():
         if name.startswith('SteerTracker'):
             # each round streams the trajectory from its start
-            def run(k: int, fn: Callable[[int], object] = fn) -> object:
+            def run(k: int, call: Callable[[int], object] = call) -> object:
                 if k == 0:
                     tracker.reset(heading)
                     tracker_dt.reset(heading)
-                return fn(k)
-            ts = _loop_rounds(run, m_calls, args.rounds)
+                return call(k)
+            ts, cpu = _loop_rounds(run, m_calls, args.rounds)
         else:
-            ts = _loop_rounds(fn, m_calls, args.rounds)
-        print(f'  {name:34s}{_spread(ts, 1e6, "us")}')
+            ts, cpu = _loop_rounds(call, m_calls, args.rounds)
+        print(f'  {name:34s}{_spread(ts, 1e6, "us")}  cpu {statistics.median(cpu) * 1e6:7.2f} us')
     print(f'\nload average after: {_load()}')
 
 
