@@ -13,9 +13,11 @@ motion the default base can run for the whole hour (every AGV always moving), wr
 * the full ``agvpm analyze BAG -o OUT`` (the same plus the output bag of 11 topics, 39.6
   million messages);
 
-and prints the wall times and the speed-up over real time (target >= 20x for the full run),
-the machine's load and the sizes. Usage: ``python bench/bench_analysis.py [--minutes M]
-[--rate HZ] [--keep DIR]``.
+and prints the wall and CPU times and the speed-up over real time (target >= 20x for the
+full run), the machine's load and the sizes. On a shared machine the wall time depends on
+the load; the CPU time (all threads of the process) much less.
+
+Usage: ``python bench/bench_analysis.py [--minutes M] [--rate HZ] [--keep DIR]``.
 """
 
 from __future__ import annotations
@@ -115,29 +117,31 @@ def main() -> None:
         print(f'generated {n:,} commands ({duration:.0f} s at {args.rate:g} Hz) in '
               f'{time.perf_counter() - start:.1f} s: {_size(bag_path) / 1e6:.0f} MB')
 
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         data = read_topic(Bag(bag_path), '/platform/command', layout(COMMAND_TYPE))
-        read_s = time.perf_counter() - start
+        read_s, read_cpu = time.perf_counter() - start, time.process_time() - cpu
         assert len(data) == n
         print(f'read the bag (batch reader, decoded):  {read_s:7.2f} s  '
-              f'{n / read_s / 1e6:5.2f} M commands/s  {duration / read_s:6.0f}x real time')
+              f'{n / read_s / 1e6:5.2f} M commands/s  {duration / read_s:6.0f}x real time'
+              f'  (CPU {read_cpu:.1f} s)')
         del data
 
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         status = analyze.main([str(bag_path), '--no-output', '--report',
                                str(root / 'report.json'), '-q'])
-        alone_s = time.perf_counter() - start
+        alone_s, alone_cpu = time.perf_counter() - start, time.process_time() - cpu
         print(f'analysis, no output bag:               {alone_s:7.2f} s  '
               f'{n / alone_s / 1e6:5.2f} M commands/s  {duration / alone_s:6.0f}x real time'
-              f'  (exit {status})')
+              f'  (CPU {alone_cpu:.1f} s; exit {status})')
 
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         status = analyze.main([str(bag_path), '-o', str(out), '-q'])
-        full_s = time.perf_counter() - start
+        full_s, full_cpu = time.perf_counter() - start, time.process_time() - cpu
         messages = Bag(out).message_count
         print(f'agvpm analyze BAG -o OUT (full):       {full_s:7.2f} s  '
               f'{n / full_s / 1e6:5.2f} M commands/s  {duration / full_s:6.0f}x real time'
-              f'  (exit {status}; {messages:,} messages, {_size(out) / 1e6:.0f} MB)')
+              f'  (CPU {full_cpu:.1f} s, all threads; exit {status}; {messages:,} messages, '
+              f'{_size(out) / 1e6:.0f} MB)')
         target = 'met' if duration / full_s >= 20.0 else 'NOT met'
         print(f'speed-up over real time: {duration / full_s:.1f}x (target >= 20x: {target}); '
               'load average now ' + ', '.join(f'{x:.2f}' for x in os.getloadavg()))
