@@ -326,7 +326,9 @@ def main(argv: list[str] | None = None) -> int:
             bag = Bag(args.bag)
         except BagError as exc:
             raise InputError(str(exc)) from None
-        name = pathlib.Path(args.bag).name
+        # a recording is runs/<time>/bag: name it by its run
+        path = pathlib.Path(args.bag).resolve()
+        name = path.name if path.name != 'bag' else f'{path.parent.name}/{path.name}'
         series = series_from_bag(bag, name)
         if series is None:
             bag, topic, type_name = open_input(args.bag, None)
