@@ -32,8 +32,11 @@ library chain, and commits it only when the controller reports it executed
   acceleration at either switch.
 
 Time: every proposed motion is later than the last executed one. ``TRACK`` and ``BLEND``
-motions carry the command's time, ``BRAKE`` and ``HOLD`` advance the last executed time by
-the controller's tick; the resulting time base is the command stream's.
+motions carry the command's time, ``BRAKE`` advances the last executed time by the
+controller's tick; the resulting time base is the command stream's. ``HOLD`` advances it by
+the tick only while the AGV setpoints are still settling, then by 1 us per held sample: at
+rest nothing changes, and a new command stream (stamped a little before it is sent, or by
+a slower clock) must not find the base's clock ahead of it.
 
 All states are in the world frame: q [m], R platform_to_world, v = q_dot [m/s],
 w = omega [rad/s], a = q_ddot [m/s^2], alpha = omega_dot [rad/s^2], jerk = q_dddot [m/s^3],
@@ -382,6 +385,14 @@ class Governor:
                         f'(more than {self.params.command_timeout:g} s)')
         return None
 
+    def stale_problem(self, cmd: PlatformMotion) -> tuple[str, str] | None:
+        """``('stamp_not_increasing', reason)`` for a command not after the held motion."""
+        if self.mode == Mode.HOLD and self.executed is not None and cmd.t <= self.executed.t:
+            return ('stamp_not_increasing',
+                    f'command stamp {cmd.t:.6f} s is not after the held motion '
+                    f'{self.executed.t:.6f} s')
+        return None
+
     def on_command(self, cmd: PlatformMotion) -> PlatformMotion | None:
         """A valid command arrived; propose the motion to execute now, or None to skip.
 
@@ -472,11 +483,16 @@ class Governor:
             return self._propose(motion.at_rest(), Mode.HOLD)
         return self._propose(motion, Mode.BRAKE)
 
-    def hold_step(self, dt: float) -> PlatformMotion | None:
-        """Propose the held pose ``dt`` [s] later; None if not holding."""
+    #: time step of a held sample once the AGVs are at rest [s]
+    HOLD_STEP = 1e-6
+
+    def hold_step(self, dt: float, settled: bool = False) -> PlatformMotion | None:
+        """Propose the held pose ``dt`` [s] later, or :attr:`HOLD_STEP` later when ``settled``
+        (the AGV setpoints are at rest); None if not holding."""
         if self.mode != Mode.HOLD or self.executed is None:
             return None
-        return self._propose(self.executed.at_rest(self.executed.t + dt), Mode.HOLD)
+        step = self.HOLD_STEP if settled else dt
+        return self._propose(self.executed.at_rest(self.executed.t + step), Mode.HOLD)
 
     def freeze(self, t: float) -> PlatformMotion | None:
         """The braking path itself became infeasible: propose rest at the last executed

@@ -57,9 +57,10 @@ from agvpm_kinematics.workspace import WorkspaceCheck
 
 FloatArray = NDArray[np.float64]
 
-#: chain flag -> (status code, sentence); the order is the order of precedence (after
-#: ``unreachable`` come the workspace limits, see :func:`assess`)
+#: chain flag -> (status code, sentence), in the order of precedence, except that the
+#: workspace limits come right after ``unreachable`` (see :func:`assess`)
 _FLAG_REASONS: dict[str, tuple[str, str]] = {
+    'unreachable': ('unreachable', 'the platform pose is out of reach of leg(s) {legs}'),
     'ill_conditioned': ('ill_conditioned', 'the leg forces are ill-conditioned (singular pose)'),
     'lift_off': ('lift_off', 'leg(s) {legs} would lift off their AGVs'),
     'friction_exceeded': ('friction_limit',
@@ -193,7 +194,7 @@ def assess(out: ChainOutputs, config: SuiteConfig, actuators: bool = True
     if out.workspace_problem is not None:
         return out.workspace_problem
     for name, (code, text) in _FLAG_REASONS.items():
-        if not actuators and name not in PLATFORM_FLAGS:
+        if name == 'unreachable' or (not actuators and name not in PLATFORM_FLAGS):
             continue
         value = np.asarray(getattr(flags, name))
         if value.any():
@@ -548,6 +549,8 @@ class Supervisor:
         Current status (:class:`State`, machine code, sentence).
     received, rejected : int
         Commands received and refused since the start.
+    last_stamp_ns : int or None
+        Stamp of the last command that was not refused [ns]; the next must be later.
     """
 
     def __init__(self, config: SuiteConfig, tick_rate: float = 100.0) -> None:
@@ -614,12 +617,17 @@ class Supervisor:
                                    self.config.governor.quaternion_tolerance)
         if problem is not None:
             return self._refuse(*problem)
-        self.last_stamp_ns = stamp_ns
-        return self._execute(motion(normalize_quat(quat)))
+        rejected = self.rejected
+        outcome = self._execute(motion(normalize_quat(quat)))
+        if self.rejected == rejected:
+            # a refused command's stamp does not count: one far-future stamp must not make
+            # every later command of the stream "not increasing"
+            self.last_stamp_ns = stamp_ns
+        return outcome
 
     def _execute(self, cmd: PlatformMotion) -> Outcome:
         gov = self.governor
-        problem = gov.gap_problem(cmd)
+        problem = gov.gap_problem(cmd) or gov.stale_problem(cmd)
         if problem is not None:
             return self._refuse(*problem)
         motion = gov.on_command(cmd)
@@ -690,7 +698,9 @@ class Supervisor:
         # A tick that runs late (the process was starved) may find commands still queued
         # behind it: it does not judge the silence; the next, timely tick does.
         late = elapsed > max(3.0 * period, 0.5 * p.command_timeout)
-        dt = min(max(elapsed, 0.1 * period), 0.1)  # the governor's time step [s]
+        dt = min(elapsed, 0.1)  # the governor's time step [s]
+        if not dt > 0.0:
+            return _NOTHING
         gov = self.governor
         if (gov.mode in (Mode.TRACK, Mode.BLEND) and not late
                 and wall - self.last_command_wall > p.command_timeout):
@@ -701,7 +711,7 @@ class Supervisor:
         if gov.mode == Mode.BRAKE:
             motion = gov.brake_step(dt)
         elif gov.mode == Mode.HOLD:
-            motion = gov.hold_step(dt)
+            motion = gov.hold_step(dt, settled=self.limiter.at_rest)
             self.hold_ticks += 1
             if (motion is not None and self.limiter.at_rest
                     and self.hold_ticks % max(1, round(self.tick_rate / 10.0)) != 0):

@@ -430,3 +430,38 @@ def test_supervisor_fuzz(ops: list[str], seed: int) -> None:
     h.run_until(wall + 3.0)
     worst = step_ratios(h.samples, LIMITS)
     assert max(v for key, v in worst.items() if key != 'presteer') <= 1.0 + 1e-9, worst
+
+
+def test_a_refused_far_future_stamp_does_not_block_the_stream() -> None:
+    traj = segment(np.arange(0, 5.0, 0.01), 0.2, 2.2, [0.0, 0.0, 0.15], np.eye(3),
+                   [0.3, 0.0, 0.0], [0.0, 0.0, 0.0])
+    h = Harness()
+    _play(h, traj, skip=range(100, len(traj.t)))
+    h.send(1.005, command(traj, 100, t0_ns=T0_NS + 3600 * 10 ** 9))  # an hour ahead
+    assert h.sup.code == 'stamp_gap' and h.sup.rejected == 1
+    for k in range(100, len(traj.t)):
+        h.send(float(traj.t[k]) + 0.01, command(traj, k))
+    h.run_until(float(traj.t[-1]) + 0.2)
+    assert h.sup.rejected == 1  # the stream itself goes on being accepted
+    assert h.sup.governor.mode == Mode.TRACK and h.sup.code == ''
+
+
+def test_the_hold_clock_stops_once_at_rest() -> None:
+    """At rest the held samples' clock only creeps, so a new stream stamped a little late
+    (or by a slower clock) is taken; a command older than the held motion is refused."""
+    traj = segment(np.arange(0, 3.0, 0.01), 0.2, 1.2, [0.0, 0.0, 0.15], np.eye(3),
+                   [0.2, 0.0, 0.0], [0.0, 0.0, 0.0])
+    h = Harness()
+    _play(h, traj, skip=range(70, len(traj.t)))  # the timeout comes at 0.94 s
+    h.run_until(6.0)
+    assert h.sup.governor.mode == Mode.HOLD
+    held = h.sup.governor.executed.t - T0_NS * 1e-9
+    assert held < 2.5, held  # not 6 s: the clock stopped when the AGVs were at rest
+    # a new stream from 1.0 s of the old time base (behind the wall, ahead of the held time)
+    late = segment(np.arange(0, 2.0, 0.01), 0.5, 1.5, h.sup.governor.executed.q, np.eye(3),
+                   [0.1, 0.0, 0.0], [0.0, 0.0, 0.0])
+    h.send(6.0, command(late, 0, t0_ns=T0_NS + int((held - 0.5) * 1e9)))
+    assert h.sup.code == 'stamp_not_increasing' and h.sup.rejected == 1
+    for k in range(len(late.t)):
+        h.send(6.01 + float(late.t[k]), command(late, k, t0_ns=T0_NS + int((held + 0.01) * 1e9)))
+    assert h.sup.rejected == 1 and h.sup.governor.mode == Mode.TRACK
