@@ -244,7 +244,10 @@ def validate(stamp_ns: NDArray[np.int64], q: FloatArray, quat: FloatArray,
     -------
     ndarray of int8, shape (N,)
         Index into :data:`INVALID_CODES` (0: valid). A stamp must exceed the stamps of every
-        earlier accepted command; a command refused for its stamp does not move that bar.
+        earlier valid command; a command refused for its stamp does not move that bar. (The
+        controller leaves out the stamps of commands it refuses for a limit too; after such
+        a refusal the analysis no longer replays the controller anyway, see the module
+        notes.)
     """
     finite = (np.isfinite(q).all(axis=-1) & np.isfinite(quat).all(axis=-1)
               & np.isfinite(vectors).all(axis=(-2, -1)))
