@@ -30,8 +30,8 @@ DURATION = 18.0  # s of commands (3 periods of the benchmark move)
 WINDOW = 6.0  # s, latency checked per window
 RSS_GROWTH = 10.0  # MiB, largest growth of a process over the run
 # s, from send to the last setpoint: p99 of every window below this. A backlog detector: a
-# queue building up reaches seconds; measured p99 at 100 Hz: 0.2 s with the machine's
-# load average at 9 on two cores (other jobs), a few ms on a quiet machine
+# queue building up reaches seconds. Measured at 100 Hz with the load average at 9 on two
+# cores (other jobs): median 6 ms, p99 0.21 s
 LATENCY_P99 = 0.5
 
 
