@@ -496,9 +496,9 @@ def _sample(k: _Constants, v: FloatArray, a: FloatArray, j: FloatArray | None,
     """One sample of every AGV; ``v``, ``a``, ``j`` of shape ``state.shape + (d,)``."""
     _check_dt(j is not None, dt, 1, state.prev_rate)
     m = len(state.ref)
-    v2 = v.reshape(m, v.shape[-1])
-    a2 = a.reshape(m, a.shape[-1])
-    j2 = None if j is None else j.reshape(m, j.shape[-1])
+    v2 = v if v.ndim == 2 else v.reshape(m, v.shape[-1])
+    a2 = a if a.ndim == 2 else a.reshape(m, a.shape[-1])
+    j2 = j if j is None or j.ndim == 2 else j.reshape(m, j.shape[-1])
     if m <= _FLOAT_AGVS:
         try:
             return _sample_floats(k, v2, a2, j2, dt, state)
