@@ -273,12 +273,18 @@ def diagnostic_code(arr: object) -> str | None:
     return None
 
 
-def s_curve(speed: float, dec: float, jerk: float) -> tuple[float, float]:
-    """Stop time and distance from ``speed`` at zero acceleration: deceleration ramped in at
-    ``jerk``, held at ``dec``, ramped out at ``jerk`` (closed form)."""
+def s_curve(speed: float, dec: float, jerk: float, a0: float = 0.0) -> tuple[float, float]:
+    """Stop time and distance from ``speed`` with along-path acceleration ``a0`` (closed
+    form): the acceleration ramped to -dec at ``jerk``, held, ramped out at ``jerk``."""
+    tau = (a0 + dec) / jerk
+    dist = speed * tau + a0 * tau ** 2 / 2 - jerk * tau ** 3 / 6
+    s = speed + a0 * tau - jerk * tau ** 2 / 2
     ramp = dec / jerk
-    cruise = speed / dec - ramp
-    return cruise + 2 * ramp, speed * (cruise + 2 * ramp) / 2
+    cruise = (s - dec * ramp / 2) / dec
+    dist += s * cruise - dec * cruise ** 2 / 2
+    s -= dec * cruise
+    dist += s * ramp - dec * ramp ** 2 / 2 + jerk * ramp ** 3 / 6
+    return tau + cruise + ramp, dist
 
 
 # -- the running suite ------------------------------------------------------------------------

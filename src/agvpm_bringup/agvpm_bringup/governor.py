@@ -59,6 +59,10 @@ FloatArray = NDArray[np.float64]
 #: Largest magnitude of any number in a command (SI units); beyond it a command is refused
 #: before any math (nothing of a 1 m mechanism is meaningful at 1e6 m, m/s, rad/s ...).
 MAX_MAGNITUDE = 1e6
+#: Largest integration step of the blend [s]: its fastest loop (3 blend_frequency, 18 /s
+#: by default) moves by at most 0.2 of its error per step, and each step integrates its
+#: constant jerk exactly.
+BLEND_STEP = 0.01
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,7 +108,8 @@ class GovernorParams:
     blend_acceleration_tolerance : float
         ... and the linear [m/s^2] and angular [rad/s^2] acceleration errors below this.
     max_step : float
-        Integration step of the brake and the blend; longer intervals are split [s].
+        Integration step of the brake; longer intervals are split [s]. (The blend, whose
+        loops are slower, integrates in steps of at most :data:`BLEND_STEP`.)
     max_agv_jerk : float
         Largest rate of change of an AGV's rolling acceleration in its setpoints,
         wheel_radius * d(drive_acceleration)/dt [m/s^3] (the final setpoint limiter of
@@ -385,13 +390,9 @@ class Governor:
                         f'(more than {self.params.command_timeout:g} s)')
         return None
 
-    def stale_problem(self, cmd: PlatformMotion) -> tuple[str, str] | None:
-        """``('stamp_not_increasing', reason)`` for a command not after the held motion."""
-        if self.mode == Mode.HOLD and self.executed is not None and cmd.t <= self.executed.t:
-            return ('stamp_not_increasing',
-                    f'command stamp {cmd.t:.6f} s is not after the held motion '
-                    f'{self.executed.t:.6f} s')
-        return None
+    def stale(self, cmd: PlatformMotion) -> bool:
+        """True when ``cmd`` is not later than the executed motion (it is skipped)."""
+        return self.executed is not None and cmd.t <= self.executed.t
 
     def on_command(self, cmd: PlatformMotion) -> PlatformMotion | None:
         """A valid command arrived; propose the motion to execute now, or None to skip.
@@ -476,7 +477,8 @@ class Governor:
             dphi, w, alpha, angular_jerk = stop_substep(
                 w, alpha, p.stop_angular_deceleration, p.stop_angular_jerk, h)
             q = q + dq_h + dq_z
-            R = rotvec_to_matrix(dphi) @ R
+            if dphi.any():
+                R = rotvec_to_matrix(dphi) @ R
         motion = PlatformMotion(m.t + dt, q, R, v_h + v_z, w, a_h + a_z, alpha, j_h + j_z,
                                 angular_jerk)
         if motion.is_rest():
@@ -508,7 +510,7 @@ class Governor:
         m = self.executed
         assert m is not None
         total = cmd.t - m.t
-        steps = max(1, math.ceil(total / p.max_step - 1e-9))
+        steps = max(1, math.ceil(total / min(BLEND_STEP, 0.6 / p.blend_frequency) - 1e-9))
         h = total / steps
         wb = p.blend_frequency
         k_pos, k_vel, k_acc = wb / 3.0, wb, 3.0 * wb  # triple pole at -wb (see docstring)
@@ -516,25 +518,32 @@ class Governor:
         jw_c = _ZERO if cmd.angular_jerk is None else cmd.angular_jerk
         q, R, v, w, a, alpha = m.q, m.R, m.v, m.w, m.a, m.alpha
         jerk = angular_jerk = _ZERO
+        # no rotation anywhere: skip the rotation algebra (the costly part of a step)
+        still = not (w.any() or alpha.any() or cmd.w.any() or cmd.alpha.any()
+                     or jw_c.any()) and np.array_equal(R, cmd.R)
         for k in range(steps):
             # the command extrapolated (back) to the start of this sub-step
             back = max((k - steps) * h, -p.command_timeout)
             q_c = cmd.q + back * (cmd.v + back * (0.5 * cmd.a + back * j_c / 6.0))
             v_c = cmd.v + back * (cmd.a + 0.5 * back * j_c)
             a_c = cmd.a + back * j_c
-            R_c = rotvec_to_matrix(back * (cmd.w + 0.5 * back * cmd.alpha)) @ cmd.R
-            w_c = cmd.w + back * cmd.alpha
-            alpha_c = cmd.alpha + back * jw_c
             # position -> velocity -> acceleration -> jerk, each correction clipped
             v_d = v_c + _clip_norm(k_pos * (q_c - q), p.blend_max_speed)
             a_d = a_c + _clip_norm(k_vel * (v_d - v), p.blend_max_acceleration)
             jerk = j_c + _clip_norm(k_acc * (a_d - a), p.blend_max_jerk)
+            q = q + h * (v + h * (0.5 * a + h * jerk / 6.0))
+            if still:
+                v = v + h * (a + 0.5 * h * jerk)
+                a = a + h * jerk
+                continue
+            R_c = rotvec_to_matrix(back * (cmd.w + 0.5 * back * cmd.alpha)) @ cmd.R
+            w_c = cmd.w + back * cmd.alpha
+            alpha_c = cmd.alpha + back * jw_c
             e_r = matrix_to_rotvec(R_c @ R.T)
             w_d = w_c + _clip_norm(k_pos * e_r, p.blend_max_angular_speed)
             alpha_d = alpha_c + _clip_norm(k_vel * (w_d - w), p.blend_max_angular_acceleration)
             angular_jerk = jw_c + _clip_norm(k_acc * (alpha_d - alpha),
                                              p.blend_max_angular_jerk)
-            q = q + h * (v + h * (0.5 * a + h * jerk / 6.0))
             R = rotvec_to_matrix(h * (w + h * (0.5 * alpha + h * angular_jerk / 6.0))) @ R
             v = v + h * (a + 0.5 * h * jerk)
             w = w + h * (alpha + 0.5 * h * angular_jerk)
@@ -542,7 +551,8 @@ class Governor:
             alpha = alpha + h * angular_jerk
         motion = PlatformMotion(cmd.t, q, R, v, w, a, alpha, jerk, angular_jerk)
         converged = (_norm(cmd.q - q) < p.blend_position_tolerance
-                     and _norm(matrix_to_rotvec(cmd.R @ R.T)) < p.blend_rotation_tolerance
+                     and (still or _norm(matrix_to_rotvec(cmd.R @ R.T))
+                          < p.blend_rotation_tolerance)
                      and _norm(cmd.v - v) < p.blend_velocity_tolerance
                      and _norm(cmd.w - w) < p.blend_velocity_tolerance
                      and _norm(cmd.a - a) < p.blend_acceleration_tolerance

@@ -627,7 +627,7 @@ class Supervisor:
 
     def _execute(self, cmd: PlatformMotion) -> Outcome:
         gov = self.governor
-        problem = gov.gap_problem(cmd) or gov.stale_problem(cmd)
+        problem = gov.gap_problem(cmd)
         if problem is not None:
             return self._refuse(*problem)
         motion = gov.on_command(cmd)
@@ -637,6 +637,12 @@ class Supervisor:
             if gov.stop_requested:
                 self._set(State.STOPPED, 'stop_requested',
                           'stop requested: commands are ignored until /platform/resume')
+            elif gov.mode == Mode.HOLD and gov.stale(cmd):
+                assert gov.executed is not None
+                self._set(State.STOPPED if self.state == State.STOPPED else State.LIMITED,
+                          'stale_command',
+                          f'holding: commands stamped before the held motion '
+                          f'({gov.executed.t:.3f} s) are skipped')
             return _STATUS
         track = motion is cmd  # else a blend (or the rest sample that starts one)
         if not track:

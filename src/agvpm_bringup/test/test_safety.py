@@ -448,7 +448,7 @@ def test_a_refused_far_future_stamp_does_not_block_the_stream() -> None:
 
 def test_the_hold_clock_stops_once_at_rest() -> None:
     """At rest the held samples' clock only creeps, so a new stream stamped a little late
-    (or by a slower clock) is taken; a command older than the held motion is refused."""
+    (or by a slower clock) is taken; a command older than the held motion is skipped."""
     traj = segment(np.arange(0, 3.0, 0.01), 0.2, 1.2, [0.0, 0.0, 0.15], np.eye(3),
                    [0.2, 0.0, 0.0], [0.0, 0.0, 0.0])
     h = Harness()
@@ -461,7 +461,8 @@ def test_the_hold_clock_stops_once_at_rest() -> None:
     late = segment(np.arange(0, 2.0, 0.01), 0.5, 1.5, h.sup.governor.executed.q, np.eye(3),
                    [0.1, 0.0, 0.0], [0.0, 0.0, 0.0])
     h.send(6.0, command(late, 0, t0_ns=T0_NS + int((held - 0.5) * 1e9)))
-    assert h.sup.code == 'stamp_not_increasing' and h.sup.rejected == 1
+    assert h.sup.code == 'stale_command' and h.sup.rejected == 0
+    assert h.sup.governor.mode == Mode.HOLD
     for k in range(len(late.t)):
         h.send(6.01 + float(late.t[k]), command(late, k, t0_ns=T0_NS + int((held + 0.01) * 1e9)))
-    assert h.sup.rejected == 1 and h.sup.governor.mode == Mode.TRACK
+    assert h.sup.rejected == 0 and h.sup.governor.mode == Mode.TRACK
