@@ -3,7 +3,16 @@
 The launcher starts the real processes (controller, three AGV drivers, observer), ``agvpm
 play`` replays a sample bag -- or a bag of poses -- to the controller, and a probe in the
 test process takes every setpoint, torque and leg load the controller publishes. ``agvpm
-analyze`` of the same bag must give, per command stamp, the same values."""
+analyze`` of the same bag must give, per command stamp, the same values.
+
+The player starts once it sees the controller's subscription; the first few commands can
+still be lost while the controller's side of the connection forms (DDS discovery). Both bags
+start with a second at rest, and a command at rest leaves no state behind in the chain (the
+wheels hold their heading, the platform IK has none), so the test accepts a lost prefix of
+that second and compares every command the controller did execute. The suite and the analysis
+read a parameter file whose command timeout is 2 s instead of 0.25 s: on a loaded two-core
+machine a starved controller could otherwise take the stream for ended (the numbers of the
+chain do not depend on it)."""
 
 from __future__ import annotations
 
@@ -45,11 +54,23 @@ def _values(setpoint: object, torque: object, load: object) -> np.ndarray:
         ld.friction_required, ld.leg_angle, ld.leg_elevation])  # type: ignore[attr-defined]
 
 
-def _offline(bag: pathlib.Path, out: pathlib.Path) -> dict[int, dict[int, np.ndarray]]:
+def _params(tmp: pathlib.Path) -> pathlib.Path:
+    """The suite's parameter file with a command timeout of 2 s (module docstring)."""
+    from agvpm_bringup.config import default_params_file
+    text = default_params_file().read_text()
+    assert text.count('command_timeout: 0.25') == 1
+    path = tmp / 'params.yaml'
+    path.write_text(text.replace('command_timeout: 0.25', 'command_timeout: 2.0'))
+    return path
+
+
+def _offline(bag: pathlib.Path, out: pathlib.Path, params: pathlib.Path
+             ) -> dict[int, dict[int, np.ndarray]]:
     """``agvpm analyze`` of the bag: per AGV, stamp -> published values (read by rosbags)."""
     from rosbags.highlevel import AnyReader
     proc = subprocess.run([sys.executable, '-m', 'agvpm_bringup.tools.analyze', str(bag),
-                           '-o', str(out), '-q'], capture_output=True, text=True, timeout=300)
+                           '-o', str(out), '--params', str(params), '-q'],
+                          capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     by_topic: dict[str, dict[int, object]] = {}
     with AnyReader([out], default_typestore=typestore()) as reader:
@@ -61,16 +82,16 @@ def _offline(bag: pathlib.Path, out: pathlib.Path) -> dict[int, dict[int, np.nda
                 for s, m in by_topic[f'/agv{i}/setpoint'].items()} for i in AGVS}
 
 
-def _live(procs: Procs, bag: pathlib.Path, count: int) -> dict[int, dict[int, np.ndarray]]:
+def _live(procs: Procs, bag: pathlib.Path, count: int, params: pathlib.Path
+          ) -> dict[int, dict[int, np.ndarray]]:
     """Play the bag through the running suite; per AGV, stamp -> published values.
 
-    The bag is played at half speed (its stamps, which are all the chain sees, unchanged):
-    on a loaded two-core machine a starved controller could otherwise fall 0.25 s behind and
-    take the stream for timed out. Should that happen anyway (the status says
-    ``command_timeout`` before the last command), the suite is started again, up to three
-    times in all."""
+    The bag is played at half speed (its stamps, which are all the chain sees, unchanged),
+    to spare a loaded machine. Should the controller still take the stream for ended (the
+    status says ``command_timeout`` before the last command), the suite is started again,
+    up to three times in all."""
     for attempt in range(3):
-        out, timed_out = _live_once(procs, bag, count)
+        out, timed_out = _live_once(procs, bag, count, params)
         if not timed_out:
             return out
         print(f'attempt {attempt + 1}: the controller timed the stream out (machine load); '
@@ -79,10 +100,11 @@ def _live(procs: Procs, bag: pathlib.Path, count: int) -> dict[int, dict[int, np
     raise AssertionError('the controller timed the stream out three times')
 
 
-def _live_once(procs: Procs, bag: pathlib.Path, count: int
+def _live_once(procs: Procs, bag: pathlib.Path, count: int, params: pathlib.Path
                ) -> tuple[dict[int, dict[int, np.ndarray]], bool]:
     from agvpm_msgs.msg import AgvSetpoint
-    launch = procs.python('agvpm_bringup.tools.launch', '--no-record', '--color', 'never')
+    launch = procs.python('agvpm_bringup.tools.launch', '--no-record', '--color', 'never',
+                          '--params', str(params))
     probe = RosProbe(_topics())
     try:
         # the probe must hear the controller before the first command is played
@@ -95,8 +117,20 @@ def _live_once(procs: Procs, bag: pathlib.Path, count: int
         _, err = player.communicate(timeout=180)
         assert player.returncode == 0, err
         assert launch.poll() is None, 'the suite died during playback:\n' + procs.log(launch)
-        done = probe.wait_for(
-            lambda: all(probe.count(f'/agv{i}/leg_load') >= count for i in AGVS), 20.0)
+        # the controller has published everything once it times the ended stream out
+        done = probe.wait_for(lambda: any(m.code == 'command_timeout'
+                                          for m in probe.get('/platform/status')), 30.0)
+
+        def complete() -> bool:  # the probe has taken every torque and load of the setpoints
+            for i in AGVS:
+                have = ({stamp_ns(m.header.stamp) for m in probe.get(f'/agv{i}/torque')}
+                        & {stamp_ns(m.header.stamp) for m in probe.get(f'/agv{i}/leg_load')})
+                if any(stamp_ns(m.header.stamp) not in have
+                       for m in probe.get(f'/agv{i}/setpoint')):
+                    return False
+            return True
+        done = done and probe.wait_for(complete, 30.0)
+        done = done and all(probe.count(f'/agv{i}/leg_load') >= count for i in AGVS)
         statuses = probe.get('/platform/status')
         last = max(stamp_ns(m.last_command_stamp) for m in statuses)
         timed_out = any(m.code == 'command_timeout' and stamp_ns(m.last_command_stamp) < last
@@ -106,38 +140,57 @@ def _live_once(procs: Procs, bag: pathlib.Path, count: int
         assert done, ({i: probe.count(f'/agv{i}/leg_load') for i in AGVS}, procs.log(launch))
         out = {}
         for i in AGVS:
+            # the setpoints first: the controller publishes a sample's torques and loads
+            # before its setpoints
+            setpoints = [m for m in probe.get(f'/agv{i}/setpoint')
+                         if m.mode == AgvSetpoint.MODE_TRACK]
             torques = {stamp_ns(m.header.stamp): m for m in probe.get(f'/agv{i}/torque')}
             loads = {stamp_ns(m.header.stamp): m for m in probe.get(f'/agv{i}/leg_load')}
-            out[i] = {stamp_ns(s.header.stamp): _values(s, torques[stamp_ns(s.header.stamp)],
-                                                        loads[stamp_ns(s.header.stamp)])
-                      for s in probe.get(f'/agv{i}/setpoint')
-                      if s.mode == AgvSetpoint.MODE_TRACK}
-        codes = {m.code for m in statuses}
-        assert codes <= {'', 'friction_margin', 'leg_angle_margin', 'command_timeout'}, codes
+            lost = [stamp_ns(m.header.stamp) for m in setpoints
+                    if stamp_ns(m.header.stamp) not in torques
+                    or stamp_ns(m.header.stamp) not in loads]
+            assert not lost, f'agv{i}: setpoints without torque or leg load: {lost[:5]}'
+            out[i] = {stamp_ns(m.header.stamp): _values(m, torques[stamp_ns(m.header.stamp)],
+                                                        loads[stamp_ns(m.header.stamp)])
+                      for m in setpoints}
+        codes = [m.code for m in statuses]
+        changes = [(c, stamp_ns(m.last_command_stamp) - stamp_ns(statuses[0].last_command_stamp))
+                   for j, (c, m) in enumerate(zip(codes, statuses, strict=True))
+                   if j == 0 or c != codes[j - 1]]
+        assert set(codes) <= {'', 'friction_margin', 'leg_angle_margin', 'command_timeout'}, \
+            changes
         return out, False
     finally:
         probe.close()
 
 
 def _compare(live: dict[int, dict[int, np.ndarray]], offline: dict[int, dict[int, np.ndarray]],
-             count: int) -> float:
+             count: int, rest: int) -> float:
+    """Worst relative difference; the live stamps must be the offline ones but for a prefix
+    of at most ``rest`` commands (the bag's rest before it moves)."""
     worst = 0.0
     for i in AGVS:
         assert len(offline[i]) == count
-        assert sorted(live[i]) == sorted(offline[i]), f'agv{i}: stamps differ'
-        for stamp, want in offline[i].items():
-            got = live[i][stamp]
+        stamps = sorted(offline[i])
+        missed = count - len(live[i])
+        assert 0 <= missed < rest and sorted(live[i]) == stamps[missed:], \
+            f'agv{i}: stamps differ ({missed} missed)'
+        if missed:
+            print(f'agv{i}: the controller missed the first {missed} commands (at rest)')
+        for stamp, got in live[i].items():
+            want = offline[i][stamp]
             err = float(np.max(np.abs(got - want) / np.maximum(1.0, np.abs(want))))
             worst = max(worst, err)
     return worst
 
 
 def test_live_suite_equals_offline_analysis(procs: Procs, tmp_path: pathlib.Path) -> None:
-    bag = BAGS / 'approach_turbulence'
-    offline = _offline(bag, tmp_path / 'analysis')
-    live = _live(procs, bag, 1601)
-    worst = _compare(live, offline, 1601)
-    print(f'approach_turbulence: worst relative difference live vs offline {worst:.3g}')
+    bag = BAGS / 'coordinated_turn'
+    params = _params(tmp_path)
+    offline = _offline(bag, tmp_path / 'analysis', params)
+    live = _live(procs, bag, 1101, params)
+    worst = _compare(live, offline, 1201, 100)
+    print(f'coordinated_turn: worst relative difference live vs offline {worst:.3g}')
     assert worst < 1e-12
 
 
@@ -167,8 +220,9 @@ def test_live_suite_equals_offline_analysis_of_poses(procs: Procs,
                                      x=o[0], y=o[1], z=o[2], w=o[3])))))
     bag = tmp_path / 'poses'
     write_rosbags_bag(bag, messages, store)
-    offline = _offline(bag, tmp_path / 'analysis')
-    live = _live(procs, bag, traj.t.shape[0])
-    worst = _compare(live, offline, traj.t.shape[0])
+    params = _params(tmp_path)
+    offline = _offline(bag, tmp_path / 'analysis', params)
+    live = _live(procs, bag, traj.t.shape[0] - 100, params)
+    worst = _compare(live, offline, traj.t.shape[0], 100)
     print(f'poses of paper maneuver 1: worst relative difference live vs offline {worst:.3g}')
     assert worst < 1e-12
