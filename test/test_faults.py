@@ -21,10 +21,12 @@ The killed recorder's bag is repaired with ``agvpm bag recover`` and read with `
 independent reader); it is compared message by message with what the probe received.
 
 Measured on the shared two-core machine: a SIGKILL sometimes stalls every process that was
-exchanging data with the killed one over Fast DDS's shared-memory transport, for 1.5-3 s (2 of
-7 recorder kills, 2 of 8 driver kills in trials; in a UDP-only trial in a network namespace,
-0 of 6), and then the AGVs that were not hit stop on their 0.5 s setpoint timeout. That check
-is an expected failure (``test_no_other_agv_stops_during_a_fault``).
+exchanging data with the killed one over Fast DDS's shared-memory transport, for 1.5-3 s (3
+of 16 recorder kills and 2 of 8 driver kills in trials), and then the AGVs that were not hit
+stop on their 0.5 s setpoint timeout. With UDP as the only transport no such stall was seen
+(0 of 6 recorder kills in network namespaces; 0 of 6 on the loopback interface with a
+UDP-only Fast DDS profile, where this whole scenario passed too). That check is an expected
+failure (``test_no_other_agv_stops_during_a_fault``).
 """
 
 from __future__ import annotations
@@ -49,6 +51,7 @@ from agvpm_testing import Procs, RosProbe, stamp_ns
 pytestmark = [pytest.mark.system, pytest.mark.slow]
 
 AGVS = (1, 2, 3)
+COMMAND = '/platform/command'
 DRIVERS = tuple(f'agv{i}' for i in AGVS)
 RESPAWN_DELAY = 0.3  # s, first restart delay given to the launcher
 REPORT_WITHIN = 1.0  # s, a fault must be on /diagnostics (or /rosout) within this
@@ -525,8 +528,9 @@ def test_no_other_agv_stops_during_a_fault(scenario: Scenario) -> None:
     for f in scenario.faults.values():
         if f.stopped:
             problems.append(f'{f.name} killed: {f.stopped}')
+        # the streams that keep the other AGVs moving, as the recorder received them
         for topic, gap in f.bag_gaps.items():
-            if topic != f'/agv{f.name[-1]}/odom' and not gap < SETPOINT_TIMEOUT:
+            if (topic == COMMAND or topic.endswith('/setpoint')) and not gap < SETPOINT_TIMEOUT:
                 problems.append(f'{f.name} killed: {topic} paused {gap:.3f} s')
     assert not problems, '\n'.join(problems)
 
