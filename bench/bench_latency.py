@@ -19,7 +19,7 @@ core over the rate's run, psutil).
 ``Controller.on_command``, wall and CPU time per command and the share of each stage.
 
 Usage: ``python bench/bench_latency.py [--rates 100,500,1000] [--duration 30] [--record]
-[--json FILE] | --profile-controller 5000``.
+[--fastdds-profile XML] [--json FILE] | --profile-controller 5000``.
 """
 
 from __future__ import annotations
@@ -48,10 +48,12 @@ PROCESSES = ('controller', 'agv1', 'agv2', 'agv3', 'observer', 'recorder', 'laun
 
 
 def run_rates(workdir: pathlib.Path, rates: list[float], duration: float, *, record: bool,
-              domain_id: int, pause: float = 3.0) -> list[dict[str, Any]]:
+              domain_id: int, pause: float = 3.0, fastdds_profile: str | None = None
+              ) -> list[dict[str, Any]]:
     """One suite, the rates one after the other; a result per rate."""
     phases = []
-    with Run(workdir, record=record, domain_id=domain_id) as run:
+    with Run(workdir, record=record, domain_id=domain_id,
+             fastdds_profile=fastdds_profile) as run:
         for rate in rates:
             print(f'{rate:g} Hz for {duration:g} s ...', flush=True)
             phases.append(run.commands(rate, duration, sample_period=2.0))
@@ -180,6 +182,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--domain-id', type=int, default=200 + os.getpid() % 32)
     parser.add_argument('--json', metavar='FILE', help='write the results as JSON')
     parser.add_argument('--keep', metavar='DIR', help='work in DIR and keep it')
+    parser.add_argument('--fastdds-profile', metavar='XML',
+                        help='run the suite with this Fast DDS profile (e.g. UDP on the '
+                        'loopback interface only), with ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET '
+                        'and ROS_STATIC_PEERS=127.0.0.1')
     parser.add_argument('--profile-controller', type=int, metavar='N',
                         help='time the controller callback on N commands instead')
     args = parser.parse_args(argv)
@@ -194,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
     workdir.mkdir(parents=True, exist_ok=True)
     try:
         results = run_rates(workdir, rates, args.duration, record=args.record,
-                            domain_id=args.domain_id)
+                            domain_id=args.domain_id, fastdds_profile=args.fastdds_profile)
     finally:
         if not args.keep:
             shutil.rmtree(workdir, ignore_errors=True)

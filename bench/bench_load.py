@@ -296,12 +296,19 @@ class Watcher:
 class Run:
     """The suite, the probe and the watcher of one benchmark run (a context manager)."""
 
-    def __init__(self, workdir: pathlib.Path, *, record: bool, domain_id: int) -> None:
+    def __init__(self, workdir: pathlib.Path, *, record: bool, domain_id: int,
+                 fastdds_profile: str | None = None) -> None:
         self.dir = workdir
         self.record = record
         self.env = dict(os.environ)
         self.env['ROS_DOMAIN_ID'] = str(domain_id)
         self.env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        if fastdds_profile:
+            # Fast DDS ignores a profile's transports with the LOCALHOST range; a profile
+            # limited to the loopback interface with SUBNET and the static peer 127.0.0.1 keeps
+            # the traffic on this machine all the same
+            self.env.update(FASTRTPS_DEFAULT_PROFILES_FILE=str(fastdds_profile),
+                            ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET', ROS_STATIC_PEERS='127.0.0.1')
         self.env['PYTHONUNBUFFERED'] = '1'
         self.procs: dict[str, Proc] = {}
         self.watcher = Watcher()

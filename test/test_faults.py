@@ -24,9 +24,9 @@ Measured on the shared two-core machine: a SIGKILL sometimes stalls every proces
 exchanging data with the killed one over Fast DDS's shared-memory transport, for 1.5-3 s (3
 of 16 recorder kills and 2 of 8 driver kills in trials), and then the AGVs that were not hit
 stop on their 0.5 s setpoint timeout. With UDP as the only transport no such stall was seen
-(0 of 6 recorder kills in network namespaces; 0 of 6 on the loopback interface with a
-UDP-only Fast DDS profile, where this whole scenario passed too). That check is an expected
-failure (``test_no_other_agv_stops_during_a_fault``).
+(0 of 6 recorder kills in a network namespace of their own; 0 of 6 on the loopback interface
+with a UDP-only Fast DDS profile, where this whole scenario passed too). That check is an
+expected failure (``test_no_other_agv_stops_during_a_fault``).
 """
 
 from __future__ import annotations
