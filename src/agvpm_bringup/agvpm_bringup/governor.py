@@ -77,6 +77,10 @@ class GovernorParams:
     quaternion_tolerance : float
         A command quaternion whose norm differs from 1 by more is refused; within it the
         quaternion is normalised [1].
+    max_stamp_lead : float
+        A command stamped more than this ahead of the controller's clock (ROS time) is
+        refused: one stamp from the future would otherwise make every later command look
+        old [s].
     stop_deceleration : float
         Linear deceleration of the platform mass centre in a soft stop [m/s^2].
     stop_angular_deceleration : float
@@ -118,6 +122,7 @@ class GovernorParams:
 
     command_timeout: float = 0.25
     quaternion_tolerance: float = 1e-3
+    max_stamp_lead: float = 2.0
     stop_deceleration: float = 0.5
     stop_angular_deceleration: float = 2.0
     stop_jerk: float = 20.0
@@ -322,6 +327,18 @@ def stop_substep(v: FloatArray, a: FloatArray, deceleration: float, jerk: float,
     return displacement, v_new, a_new, u * j_par + j_perp
 
 
+def _first_root(qa: float, qb: float, qc: float) -> float:
+    """Smallest root >= 0 of qa x^2 + qb x + qc (numerically stable; -1 when none)."""
+    if abs(qa) <= 1e-12 * abs(qb):
+        return -qc / qb if qb != 0.0 else -1.0
+    disc = qb * qb - 4.0 * qa * qc
+    if disc < 0.0:
+        return -1.0
+    q = -0.5 * (qb + math.copysign(math.sqrt(disc), qb))
+    roots = [r for r in (q / qa, qc / q if q != 0.0 else -1.0) if r >= 0.0]
+    return min(roots, default=-1.0)
+
+
 def _ramp_out(s: float, d: float, h: float) -> tuple[float, float, float, float, bool]:
     """The final ramp from speed s > 0 and deceleration d > 0 to rest (jerk d^2 / (2 s)):
     (distance, speed, along-acceleration, jerk) after h, and whether rest is reached."""
@@ -343,14 +360,19 @@ def _along(s: float, d: float, deceleration: float, jerk: float, h: float
         return _ramp_out(s, d, h)
     target = min(deceleration, math.sqrt(2.0 * jerk * s))
     j = min(jerk, max(-jerk, (d - target) / h))  # d moves toward the target
-    if d > 0.0 and abs(d - target) <= 1e-9 * d:
-        # cruising at constant deceleration: meet the switching curve s = d^2 / (2 jerk)
-        # within this step exactly, then ramp out
-        tau = (s - d * d / (2.0 * jerk)) / d
-        if tau < h:
-            s_mid = s - d * tau
-            dist, s_end, a_end, j_end, rest = _ramp_out(s_mid, d, h - tau)
-            return s * tau - 0.5 * d * tau * tau + dist, s_end, a_end, j_end, rest
+    rate = -j  # d(d)/dt over this step
+    if d > 0.0 or rate > 0.0:
+        # meet the switching curve s = d^2 / (2 jerk) within this step exactly, then ramp
+        # out: s - d tau - rate tau^2 / 2 = (d + rate tau)^2 / (2 jerk)
+        tau = _first_root(rate * (jerk + rate) / (2.0 * jerk), d * (jerk + rate) / jerk,
+                          d * d / (2.0 * jerk) - s)
+        if 0.0 <= tau < h:
+            s_mid = s - d * tau - 0.5 * rate * tau * tau
+            d_mid = d + rate * tau
+            if s_mid > 0.0 and d_mid > 0.0:
+                dist, s_end, a_end, j_end, rest = _ramp_out(s_mid, d_mid, h - tau)
+                return (s * tau - 0.5 * d * tau * tau - rate * tau ** 3 / 6.0 + dist, s_end,
+                        a_end, j_end, rest)
     return (s * h - 0.5 * d * h * h + j * h ** 3 / 6.0, s - d * h + 0.5 * j * h * h,
             -d + j * h, j, False)
 
@@ -437,6 +459,10 @@ class Governor:
         self.executed = motion
         if motion is self._proposed:
             self.mode = self._next_mode
+        self._proposed = self._blend_sample = None
+
+    def discard(self) -> None:
+        """Forget the proposed motion (not executed, no mode change)."""
         self._proposed = self._blend_sample = None
 
     def refuse(self) -> None:

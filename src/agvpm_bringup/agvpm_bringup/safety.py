@@ -276,8 +276,8 @@ class WheelState:
 
     Attributes
     ----------
-    t : float
-        Time of the setpoint (command time base) [s].
+    stamp_ns : int
+        Stamp of the setpoint (command time base) [ns].
     steer_angle, steer_rate : ndarray, shape (3,)
         REP 103 heading [rad] and its rate [rad/s].
     drive_rate, drive_acceleration : ndarray, shape (3,)
@@ -286,7 +286,7 @@ class WheelState:
         AGV reference point [m] and its velocity [m/s].
     """
 
-    t: float
+    stamp_ns: int
     steer_angle: FloatArray
     steer_rate: FloatArray
     drive_rate: FloatArray
@@ -295,9 +295,9 @@ class WheelState:
     b_dot: FloatArray
 
     @classmethod
-    def of(cls, out: ChainOutputs, t: float) -> WheelState:
-        """The wheel state of a published sample at time ``t`` [s]."""
-        return cls(float(t), out.steer_angle, out.steer_rate, out.drive_rate,
+    def of(cls, out: ChainOutputs, stamp_ns: int) -> WheelState:
+        """The wheel state of a sample published with stamp ``stamp_ns`` [ns]."""
+        return cls(int(stamp_ns), out.steer_angle, out.steer_rate, out.drive_rate,
                    out.drive_acceleration, out.b, out.b_dot)
 
 
@@ -350,13 +350,15 @@ class SetpointLimiter:
         self.agv = agv
         self.state: WheelState | None = None
 
-    def problem(self, out: ChainOutputs, t: float, presteer: bool = True
+    def problem(self, out: ChainOutputs, stamp_ns: int, presteer: bool = True
                 ) -> tuple[str, str] | None:
-        """``('setpoint_jump', reason)`` when ``out`` at ``t`` cannot follow the last setpoint.
+        """``('setpoint_jump', reason)`` when ``out``, to be published with stamp
+        ``stamp_ns`` [ns], cannot follow the last setpoint.
 
         ``presteer``: allow any heading change after a setpoint at rest (TRACK mode, see the
         module docstring). The first setpoint ever must be at rest (steer and drive rates
-        below the limits' single step from rest).
+        below the limits' single step from rest). Intervals are those of the published
+        stamps (integer ns), exactly.
         """
         lim = self.limits
         prev = self.state
@@ -368,9 +370,10 @@ class SetpointLimiter:
                 return ('setpoint_jump',
                         f'AGV(s) {_legs(moving)}: the first setpoint is not at rest')
             return None
-        dt = t - prev.t
+        dt = (int(stamp_ns) - prev.stamp_ns) * 1e-9
         if not dt > 0.0:
-            return 'setpoint_jump', f'setpoint time {t:.6f} s not after the last {prev.t:.6f} s'
+            return ('setpoint_jump', f'setpoint stamp {stamp_ns * 1e-9:.9f} s not after the '
+                    f'last {prev.stamp_ns * 1e-9:.9f} s')
         a_s, j_d = lim.max_steer_acceleration, lim.max_drive_jerk
         d_rate = out.steer_rate - prev.steer_rate
         d_acc = out.drive_acceleration - prev.drive_acceleration
@@ -412,18 +415,19 @@ class SetpointLimiter:
                         f'{dt * 1e3:.1f} ms before exceeds the AGV limits')
         return None
 
-    def limit(self, out: ChainOutputs, t: float) -> tuple[ChainOutputs, bool]:
-        """The sample to publish at ``t`` for ``out``, and whether it is ``out`` unchanged.
+    def limit(self, out: ChainOutputs, stamp_ns: int) -> tuple[ChainOutputs, bool]:
+        """The sample to publish with stamp ``stamp_ns`` [ns] for ``out``, and whether it is
+        ``out`` unchanged.
 
         ``out`` itself when :meth:`problem` (without the presteer exception) finds nothing,
         else the nearest wheel motion within the limits (see the module docstring). Call
         :meth:`commit` with what is published.
         """
         prev = self.state
-        if prev is None or self.problem(out, t, presteer=False) is None:
+        if prev is None or self.problem(out, stamp_ns, presteer=False) is None:
             return out, True
         lim = self.limits
-        dt = t - prev.t
+        dt = (int(stamp_ns) - prev.stamp_ns) * 1e-9
         if not dt > 0.0:
             return out, False
         r = lim.wheel_radius
@@ -463,9 +467,9 @@ class SetpointLimiter:
             drive_torque=torques.drive_torque, steer_torque=torques.steer_torque)
         return limited, False
 
-    def commit(self, out: ChainOutputs, t: float) -> None:
-        """``out`` was published at ``t`` [s]."""
-        self.state = WheelState.of(out, t)
+    def commit(self, out: ChainOutputs, stamp_ns: int) -> None:
+        """``out`` was published with stamp ``stamp_ns`` [ns]."""
+        self.state = WheelState.of(out, stamp_ns)
 
     @property
     def at_rest(self) -> bool:
@@ -507,9 +511,11 @@ class Outcome:
         Setpoints, torques and leg loads to publish (None: none).
     t : float
         Time of the sample, command time base [s].
+    stamp_ns : int
+        Its stamp [ns]: the command's for a sample made for the command just received
+        (``from_command``), else ``round(t * 1e9)``. The limiter worked on these.
     from_command : bool
-        The sample was made for the command just received (stamp it with the command's
-        stamp); else on the tick (stamp it ``t``).
+        The sample was made for the command just received.
     mode : SetpointMode
         Mode of the setpoints.
     status : bool
@@ -518,6 +524,7 @@ class Outcome:
 
     sample: ChainOutputs | None = None
     t: float = 0.0
+    stamp_ns: int = 0
     from_command: bool = False
     mode: SetpointMode = SetpointMode.HOLD
     status: bool = False
@@ -566,6 +573,7 @@ class Supervisor:
         self.received = 0
         self.rejected = 0
         self.last_stamp_ns: int | None = None
+        self.last_stamp_wall = -math.inf
         self.last_outputs: ChainOutputs | None = None
         self.last_command_wall = -math.inf
         self.last_tick_wall: float | None = None
@@ -596,7 +604,8 @@ class Supervisor:
 
     # -- inputs -----------------------------------------------------------------------------
     def command(self, stamp_ns: int, q: FloatArray, quat: FloatArray, vectors: FloatArray,
-                motion: Callable[[FloatArray], PlatformMotion], wall: float) -> Outcome:
+                motion: Callable[[FloatArray], PlatformMotion], wall: float,
+                clock_ns: int | None = None) -> Outcome:
         """A platform command (or pose) arrived at wall time ``wall`` [s].
 
         Parameters
@@ -610,34 +619,61 @@ class Supervisor:
             for a valid command).
         wall : float
             Monotonic wall time of the arrival [s] (command timeout).
+        clock_ns : int, optional
+            The controller's clock (ROS time) at the arrival [ns]; a stamp more than
+            ``controller.max_stamp_lead`` ahead of it is refused (``stamp_in_future``).
         """
         self.received += 1
         self.last_command_wall = wall
         problem = validate_command(stamp_ns, self.last_stamp_ns, q, quat, vectors,
                                    self.config.governor.quaternion_tolerance)
+        gov = self.config.governor
+        if problem is None and clock_ns is not None and \
+                stamp_ns > clock_ns + gov.max_stamp_lead * 1e9:
+            problem = ('stamp_in_future',
+                       f'command stamp {(stamp_ns - clock_ns) * 1e-9:.3f} s ahead of the '
+                       f'controller clock (more than {gov.max_stamp_lead:g} s)')
+        silence = wall - self.last_stamp_wall
+        if problem is None and self.last_stamp_ns is not None and \
+                silence < gov.command_timeout:
+            # a live stream's clock may not run ahead of the wall clock by more than the
+            # timeout (a stamp jump; otherwise it would become the reference of the stamp
+            # check); after a silence a stream may start again with any offset
+            ahead = (stamp_ns - self.last_stamp_ns) * 1e-9 - silence
+            if ahead > gov.command_timeout:
+                problem = ('stamp_gap',
+                           f'command stamp {(stamp_ns - self.last_stamp_ns) * 1e-9:.3f} s '
+                           f'after the last accepted one, {ahead:.3f} s more than the time '
+                           f'elapsed (limit {gov.command_timeout:g} s)')
         if problem is not None:
             return self._refuse(*problem)
         rejected = self.rejected
-        outcome = self._execute(motion(normalize_quat(quat)))
+        outcome = self._execute(motion(normalize_quat(quat)), stamp_ns)
         if self.rejected == rejected:
             # a refused command's stamp does not count: one far-future stamp must not make
             # every later command of the stream "not increasing"
             self.last_stamp_ns = stamp_ns
+            self.last_stamp_wall = wall
         return outcome
 
-    def _execute(self, cmd: PlatformMotion) -> Outcome:
+    def _execute(self, cmd: PlatformMotion, stamp_ns: int) -> Outcome:
         gov = self.governor
         problem = gov.gap_problem(cmd)
         if problem is not None:
             return self._refuse(*problem)
         motion = gov.on_command(cmd)
+        last = self.limiter.state
+        if motion is not None and last is not None and stamp_ns <= last.stamp_ns:
+            gov.discard()  # not after the last setpoint published (a held one): skipped
+            motion = None
         if motion is None:
             # stop requested, still braking, or older than the executed motion: the
             # command is noted but not executed
             if gov.stop_requested:
                 self._set(State.STOPPED, 'stop_requested',
                           'stop requested: commands are ignored until /platform/resume')
-            elif gov.mode == Mode.HOLD and gov.stale(cmd):
+            elif gov.mode == Mode.HOLD and (gov.stale(cmd) or last is not None
+                                             and stamp_ns <= last.stamp_ns):
                 assert gov.executed is not None
                 self._set(State.STOPPED if self.state == State.STOPPED else State.LIMITED,
                           'stale_command',
@@ -653,7 +689,7 @@ class Supervisor:
         out = solve(trial, motion, self.config.workspace)
         problem = assess(out, self.config, actuators=track)
         if problem is None and track:
-            problem = self.limiter.problem(out, motion.t)
+            problem = self.limiter.problem(out, stamp_ns)
             if problem is not None and gov.mode == Mode.BLEND:
                 # the converged blend's switch to TRACK would make the setpoints jump: the
                 # blend goes on
@@ -665,21 +701,21 @@ class Supervisor:
                 problem = assess(out, self.config, actuators=False)
         if problem is not None:
             return self._refuse(*problem)
-        published, _ = (out, True) if track else self.limiter.limit(out, motion.t)
+        published, _ = (out, True) if track else self.limiter.limit(out, stamp_ns)
         if not published.all_finite():
             return self._refuse('non_finite_result', 'a limited setpoint was not finite')
         self.stepper = trial
         gov.accepted(motion)
-        self._published(published, motion.t)
+        self._published(published, stamp_ns)
         if gov.mode == Mode.BLEND:
             self._set(State.LIMITED, 'blending', 'blending back into the command stream')
         else:
             warn = out.warning(self.config)
             self._set(State.OK, '', '') if warn is None else self._set(State.LIMITED, *warn)
-        return Outcome(published, motion.t, True, SetpointMode.TRACK, True)
+        return Outcome(published, motion.t, stamp_ns, True, SetpointMode.TRACK, True)
 
-    def _published(self, out: ChainOutputs, t: float) -> None:
-        self.limiter.commit(out, t)
+    def _published(self, out: ChainOutputs, stamp_ns: int) -> None:
+        self.limiter.commit(out, stamp_ns)
         self.last_outputs = out
 
     def stop(self) -> None:
@@ -740,12 +776,15 @@ class Supervisor:
             if problem is not None:
                 # still the least bad thing to command: rest at a pose executed before
                 self.log.append(('error', f'holding at a pose that now fails: {problem[1]}'))
-        published, _ = self.limiter.limit(out, motion.t)
+        stamp_ns = round(motion.t * 1e9)
+        if self.limiter.state is not None and stamp_ns <= self.limiter.state.stamp_ns:
+            return _NOTHING  # less than 1 ns after the last setpoint: nothing to publish
+        published, _ = self.limiter.limit(out, stamp_ns)
         if not published.all_finite():
             self.log.append(('error', 'internal: non-finite hold/brake sample withheld'))
             return _NOTHING
         self.stepper = trial
         gov.accepted(motion)
-        self._published(published, motion.t)
+        self._published(published, stamp_ns)
         mode = SetpointMode.STOP if self.state == State.STOPPED else SetpointMode.HOLD
-        return Outcome(published, motion.t, False, mode, True)
+        return Outcome(published, motion.t, stamp_ns, False, mode, True)

@@ -44,6 +44,7 @@
     controller:                   # agvpm_bringup.governor.GovernorParams
       command_timeout: 0.25       # soft stop without a command this long; largest stamp step [s]
       quaternion_tolerance: 0.001 # refuse | |q| - 1 | above this; normalise below [-]
+      max_stamp_lead: 2.0         # refuse stamps further ahead of the controller's clock [s]
       stop_deceleration: 0.5      # soft stop, platform mass centre [m/s^2]
       stop_angular_deceleration: 2.0  # soft stop, platform rotation [rad/s^2]
       stop_jerk: 20.0             # soft stop: rate of change of the acceleration [m/s^3]

@@ -147,7 +147,8 @@ def test_brake_stops_vertical_and_rotation_on_their_own() -> None:
        dt=st.sampled_from([0.002, 0.0093, 0.01, 0.05]))
 def test_stop_substep_properties(v: list[float], a: list[float], dt: float) -> None:
     """From any state: jerk within the limit, rest reached in bounded time, acceleration
-    bounded by max(|a0|, deceleration), no reversal along the direction of travel.
+    bounded (along the path by max(|a0|, deceleration), across it by |a0|), no reversal
+    along the direction of travel.
 
     The one excess: a channel that already decelerates at d0 so close to rest that the
     jerk limit would reverse it (|v0| < d0^2 / (2 jerk)) stops with the jerk d0^2 / (2 |v0|).
@@ -166,7 +167,8 @@ def test_stop_substep_properties(v: list[float], a: list[float], dt: float) -> N
         # the final ramp's jerk d^2/(2 s) is the limit up to rounding, the perpendicular
         # ramp-out adds its own: at most sqrt(2) jerk in all
         assert np.linalg.norm(new - acc) <= math.sqrt(2) * j_max * dt * (1 + 1e-6) + 1e-12
-        assert np.linalg.norm(new) <= max(a0, dec) * (1 + 1e-9) + 1e-12
+        # along the path at most max(|a0|, deceleration), across it at most |a0|
+        assert np.linalg.norm(new) <= math.hypot(max(a0, dec), a0) * (1 + 1e-9) + 1e-12
         if u0 is not None and abs(float(acc @ u0)) >= 0.999 * a0:  # along the travel
             assert float(vel @ u0) >= -1e-12
         acc = new

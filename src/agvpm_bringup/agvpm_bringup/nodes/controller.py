@@ -132,7 +132,7 @@ class Controller(Node):
         stamp_ns, q, quat, vectors = conv.command_arrays(msg)
         outcome = self.sup.command(stamp_ns, q, quat, vectors,
                                    lambda unit: conv.command_motion(msg, unit),
-                                   time.monotonic())
+                                   time.monotonic(), self.get_clock().now().nanoseconds)
         self._output(outcome, msg.header.stamp)
 
     def _on_pose(self, msg: PoseStamped) -> None:
@@ -140,7 +140,7 @@ class Controller(Node):
         q, quat = conv.vec(msg.pose.position), conv.quat(msg.pose.orientation)
         outcome = self.sup.command(stamp_ns, q, quat, np.zeros((1, 3)),
                                    lambda unit: self.pose_filter.update(stamp_ns * 1e-9, q, unit),
-                                   time.monotonic())
+                                   time.monotonic(), self.get_clock().now().nanoseconds)
         self._output(outcome, msg.header.stamp)
 
     def _on_tick(self) -> None:
@@ -174,7 +174,7 @@ class Controller(Node):
         self.sup.log.clear()
         out = outcome.sample
         stamp = (command_stamp if outcome.from_command and command_stamp is not None
-                 else conv.ns_to_stamp(round(outcome.t * 1e9)))
+                 else conv.ns_to_stamp(outcome.stamp_ns))
         if out is not None:
             setpoints = conv.setpoint_messages(stamp, int(outcome.mode), out.b, out.b_dot,
                                                out.b_ddot, out.steer_angle, out.steer_rate,
