@@ -12,10 +12,12 @@ shared memory could otherwise carry data past the network). Discovery is tested 
 ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`` with multicast; ``SUBNET`` with ``ROS_STATIC_PEERS``
 and multicast switched off on every interface; ``LOCALHOST`` with ``ROS_STATIC_PEERS`` (the
 narrow setting of docs/multihost.md: only the named machines are contacted, no multicast).
-The paper's maneuver 1 is played from ``ctl``; the bag recorded in ``ops`` must hold every
-command, for each AGV a setpoint stamped like each command the controller executed, and
-odometry from each driver ending where the inverse kinematics puts the AGVs; the interface
-counters show the traffic crossed the bridge.
+The paper's maneuver 1 is played from ``ctl``; the bag recorded in ``ops`` must hold the
+commands and, for each AGV, a setpoint stamped like each command the controller executed
+(up to LOSS_TOLERANCE of them missing, printed: a recorder starved for more than a second
+loses messages, which is not about the network), and odometry from each driver ending where
+the inverse kinematics puts the AGVs; the interface counters show the traffic crossed the
+bridge.
 
 Skipped, with the reason, when network namespaces cannot be made (not root, no ``ip`` from
 iproute2, no bridge support).
@@ -48,6 +50,11 @@ N_COMMANDS = 401  # paper maneuver 1 at 100 Hz
 # the next periodic one (Fast DDS: every 3 s); endpoints match after that. Waited before the
 # maneuver, which itself only waits for the nodes in the graph, not for the matches [s].
 MATCH_SETTLE = 3.5
+# Writers keep the last 100 messages (1 s at 100 Hz): a subscriber that stalls longer loses
+# what it had not acknowledged, silently. On the loaded two-core test machine the recorder does
+# now and then (1 of 381 setpoints once); such losses are printed and tolerated up to this
+# fraction. They are not about the network; the load benchmark counts them.
+LOSS_TOLERANCE = 0.02
 # The drivers correct the cross-track error only while moving: at rest after the maneuver the
 # AGVs stay off by what they carried out of the last move (0.1-3 mm measured here) [m].
 FINAL_TOLERANCE = 5e-3
@@ -220,7 +227,10 @@ def test_maneuver_across_network_namespaces(network: tuple[Network, str], procs:
     maneuver = run('ctl', '-m', 'agvpm_bringup.nodes.maneuver', '--ros-args', '--params-file',
                    params, '-p', 'maneuver:=paper1', '-p', 'rate_hz:=100.0',
                    '-p', 'wait_for_subscribers:=60.0',
-                   '-p', 'wait_for_nodes:=[/motion_base_controller, /agvpm_recorder]')
+                   '-p', 'wait_for_nodes:=[/motion_base_controller, /agvpm_recorder]',
+                   # the recorder subscribes to the commands once their publisher is in the
+                   # graph; its reader matches the maneuver's writer some time later
+                   '-p', 'start_delay:=3.0')
     try:
         maneuver.wait(timeout=120)
     except subprocess.TimeoutExpired:
@@ -251,7 +261,9 @@ def test_maneuver_across_network_namespaces(network: tuple[Network, str], procs:
             msgs.setdefault(conn.topic, []).append(reader.deserialize(raw, conn.msgtype))
     print(f'{discovery}: recorded ' + ', '.join(f'{t} {len(m)}' for t, m in sorted(msgs.items())))
     commands = msgs.get('/platform/command', [])
-    assert len(commands) == N_COMMANDS
+    if len(commands) != N_COMMANDS:
+        print(f'{discovery}: {N_COMMANDS - len(commands)} commands not recorded')
+    assert len(commands) >= (1 - LOSS_TOLERANCE) * N_COMMANDS
     status = msgs['/platform/status'][-1]
     codes = [s.code for s in msgs['/platform/status']]  # type: ignore[attr-defined]
     changes = [c for j, c in enumerate(codes) if j == 0 or c != codes[j - 1]]
@@ -264,23 +276,32 @@ def test_maneuver_across_network_namespaces(network: tuple[Network, str], procs:
     def stamp(m: object) -> int:
         return stamp_of(m.header.stamp)  # type: ignore[attr-defined]
 
-    command_stamps = [stamp(c) for c in commands]
+    # the maneuver's stamps: t0 + k / 100 Hz (the recorder may have missed some commands)
+    c0, step = stamp(commands[0]), 10_000_000
+    grid = {c0 + k * step for k in range(len(commands) - N_COMMANDS, N_COMMANDS)}
+    assert {stamp(c) for c in commands} <= grid
     # the commands the controller executed: one status each, carrying the command's stamp
-    executed = [stamp_of(st.last_command_stamp) for st in msgs['/platform/status']  # type: ignore[attr-defined]
-                if st.state in (0, 1)]  # type: ignore[attr-defined]  # OK, LIMITED
-    missing = sorted(set(range(N_COMMANDS)) - {command_stamps.index(t) for t in executed
-                                                 if t in command_stamps})
+    executed = {stamp_of(st.last_command_stamp) for st in msgs['/platform/status']  # type: ignore[attr-defined]
+                if st.state in (0, 1)}  # type: ignore[attr-defined]  # OK, LIMITED
+    start = min({stamp(c) for c in commands} | executed)
+    missing = sorted((t - start) // step for t in
+                     {start + k * step for k in range(N_COMMANDS)} - executed)
     if missing:
-        print(f'{discovery}: the controller did not execute commands {_ranges(missing)}')
+        print(f'{discovery}: the controller did not execute commands {_ranges(missing)} '
+              '(or the recorder missed their status)')
     # a starved controller drops commands from its queue (see the load benchmark); that is
     # not what this test is about (it prints them), but most of the maneuver must run
     assert len(executed) >= 0.5 * N_COMMANDS, f'commands {_ranges(missing)} not executed'
-    assert set(executed) <= set(command_stamps)
+    assert executed <= grid
     for i in AGVS:
-        tracking = [stamp(s) for s in msgs.get(f'/agv{i}/setpoint', [])
-                    if s.mode == 0]  # type: ignore[attr-defined]  # MODE_TRACK
+        tracking = {stamp(s) for s in msgs.get(f'/agv{i}/setpoint', [])
+                    if s.mode == 0}  # type: ignore[attr-defined]  # MODE_TRACK
         # every setpoint the controller published crossed to the recorder
-        assert tracking == executed, f'agv{i}: {len(tracking)} of {len(executed)} setpoints'
+        assert tracking <= grid, f'agv{i}: setpoints stamped off the command grid'
+        lost = len(executed - tracking)
+        if lost:
+            print(f'{discovery}: agv{i}: {lost} of {len(executed)} setpoints not recorded')
+        assert lost <= LOSS_TOLERANCE * len(executed), f'agv{i}: {lost} setpoints not recorded'
         assert len(msgs.get(f'/agv{i}/odom', [])) > 100, f'no odometry from agv{i}'
     # the simulated AGVs end where the inverse kinematics puts them for the final pose
     config = SuiteConfig.from_yaml(default_params_file())
