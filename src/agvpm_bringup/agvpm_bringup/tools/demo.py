@@ -47,9 +47,15 @@ def summarise(bag_dir: pathlib.Path) -> tuple[str, bool]:
     commands = len(data.get('/platform/command', []))
     statuses = data.get('/platform/status', [])
     refused = {s.code for s in statuses if s.state == 2}  # type: ignore[attr-defined]
+    # every change of the status code, except the command timeout after the last command
+    codes = [s.code for s in statuses]  # type: ignore[attr-defined]
+    changes = [c for j, c in enumerate(codes) if c and (j == 0 or c != codes[j - 1])]
+    if changes and changes[-1] == 'command_timeout':
+        changes = changes[:-1]
     lines.append(f'commands: {commands} published, '
                  f'{len(data.get("/agv1/setpoint", []))} setpoints per AGV, '
-                 f'refusals: {", ".join(sorted(refused)) or "none"}')
+                 f'refusals: {", ".join(sorted(refused)) or "none"}, '
+                 f'interruptions: {", ".join(changes) or "none"}')
     lines.append('AGV   max|drive torque| [N m]  max|steer torque| [N m]  max mu   '
                  'path [m]')
     for i in (1, 2, 3):
@@ -72,7 +78,7 @@ def summarise(bag_dir: pathlib.Path) -> tuple[str, bool]:
                      f'rotation max {math.degrees(rot.max()):.3f} deg')
     else:
         lines.append('tracking error: no realised pose was recorded')
-    clean = commands > 0 and not refused
+    clean = commands > 0 and not refused and not changes
     return '\n'.join(lines), clean
 
 
