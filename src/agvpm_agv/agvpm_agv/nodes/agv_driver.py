@@ -117,6 +117,7 @@ class AgvDriver(Node):
         if self.timed_out:
             self.get_logger().info(f'{self.prefix}: setpoints resumed')
             self.timed_out = False
+            self.on_diagnostics()  # report the change now, not at the next 1 Hz tick
         self._command(msg)
 
     def _command(self, msg: AgvSetpoint) -> None:
@@ -161,6 +162,7 @@ class AgvDriver(Node):
             self.hw.stop()
             self.get_logger().warn(
                 f'{self.prefix}: no setpoint for {self.timeout:.2f} s: stopping the AGV')
+            self.on_diagnostics()
         elif self.last_setpoint is not None and not self.timed_out:
             self._command(self.last_setpoint)  # keep the position loop closed between setpoints
         # advance by the wall time really elapsed (a late timer must not slow the simulated
