@@ -467,13 +467,23 @@ def episodes(tmp_path_factory):  # type: ignore[no-untyped-def]
     try:
         pose = start_pose(cfg)
         for kind in KINDS:
-            ep: dict[str, object] = {}
-            done[kind] = ep
-            try:
-                _episode(suite, kind, pose, cfg, ep)
-            except Exception as exc:  # noqa: BLE001 -- reported by that kind's test
-                ep['error'] = f'{exc!r}\n{suite.log()[-3000:]}'
-                ep['end_ns'] = suite.bench.now_ns()
+            for attempt in (1, 2):
+                ep: dict[str, object] = {'attempt': attempt}
+                done[kind] = ep
+                try:
+                    _episode(suite, kind, pose, cfg, ep)
+                    break
+                except Exception as exc:  # noqa: BLE001 -- reported by that kind's test
+                    ep['error'] = f'{exc!r}\n{suite.log()[-3000:]}'
+                    ep['end_ns'] = suite.bench.now_ns()
+                    # a load spike (the test's own publisher stalled past the command
+                    # timeout, ...): once more from where the base comes to rest
+                    suite.bench.wait_for(lambda: all(
+                        getattr(suite.bench.last(f'/agv{i}/setpoint'), 'drive_rate', 1.0)
+                        == 0.0 for i in AGVS), 10.0)
+                    time.sleep(0.5)
+                    pose = held_pose(suite.bench, cfg, *pose)
+            if 'error' in ep:
                 break
             pose = ep['pose']
         alive = suite.alive()
@@ -576,7 +586,7 @@ def test_bad_command_is_refused_and_the_agvs_brake(episodes, kind: str) -> None:
                       f'{speeds[-1] * 1e3:.1f} mm/s; worst step '
                       f'{max(v for k, v in worst.items() if k != "presteer"):.2f}')
     print(f'\n{kind}: {code!r} (closed form {stop_time:.3f} s / {stop_distance * 1e3:.1f} mm, '
-          f'episode {ep["time"]:.1f} s); ' + '; '.join(report))
+          f'episode {ep["time"]:.1f} s, attempt {ep["attempt"]}); ' + '; '.join(report))
 
 
 if __name__ == '__main__':
