@@ -310,6 +310,7 @@ def test_vectorised_limiter_equals_the_controllers_per_sample() -> None:
     traj = segment(t, 0.5, 3.5, (0.0, 0.0, height_for_leg_angle(mech, math.radians(60.0))),
                    np.eye(3), (0.5, 0.3, 0.0), (0.0, 0.0, 0.3))
     t = t + rng.uniform(-3e-3, 3e-3, size=t.shape) * (np.arange(t.size) > 0)
+    t = np.round(t * 1e9) * 1e-9  # whole-nanosecond stamps, as messages carry them
     # with the jerk (exact steer acceleration) the chain does not depend on the stamps
     res = solve_trajectory(config.chain, traj, np.zeros(3))
     limits = SetpointLimits.from_config(config)
@@ -323,8 +324,9 @@ def test_vectorised_limiter_equals_the_controllers_per_sample() -> None:
                            traj.q_ddot[k], traj.omega_dot[k], traj.q_dddot[k],
                            traj.omega_ddot[k])
         out = solve(stepper, m, config.workspace)
-        found.append(limiter.problem(out, float(t[k])) is not None)
-        limiter.commit(out, float(t[k]))
+        stamp_ns = round(float(t[k]) * 1e9)  # the controller works on the published stamps
+        found.append(limiter.problem(out, stamp_ns) is not None)
+        limiter.commit(out, stamp_ns)
     assert 5 < sum(found) < t.size - 5  # the stream exercises both answers
     np.testing.assert_array_equal(jumps.any(axis=-1), np.array(found))
 
