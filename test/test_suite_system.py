@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import math
 import os
+import pathlib
 import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -37,9 +39,27 @@ def _topics() -> dict[str, type]:
     return topics
 
 
+def _params() -> pathlib.Path:
+    """The default parameters with a 2 s command timeout: this test compares every output
+    with the library, and a controller starved of CPU by other work on the machine must not
+    turn that into a soft stop (the timeout has tests of its own)."""
+    from agvpm_bringup.config import default_params_file
+    text = default_params_file().read_text()
+    assert text.count('command_timeout: 0.25') == 1
+    path = pathlib.Path(tempfile.mkdtemp(prefix='agvpm_suite_')) / 'params.yaml'
+    path.write_text(text.replace('command_timeout: 0.25', 'command_timeout: 2.0'))
+    return path
+
+
+PARAMS = None
+
+
 @pytest.fixture
 def suite(procs: Procs):  # type: ignore[no-untyped-def]
-    launch = procs.python('agvpm_bringup.tools.launch', '--no-record', '--color', 'never')
+    global PARAMS
+    PARAMS = _params()
+    launch = procs.python('agvpm_bringup.tools.launch', '--no-record', '--color', 'never',
+                          '--params', str(PARAMS))
     probe = RosProbe(_topics())
     try:
         yield launch, probe
@@ -56,7 +76,7 @@ def test_maneuver_through_the_running_suite(suite, procs: Procs) -> None:  # typ
 
     launch, probe = suite
     maneuver = procs.python('agvpm_bringup.nodes.maneuver', '--ros-args', '--params-file',
-                            str(default_params_file()), '-p', 'maneuver:=paper1',
+                            str(PARAMS), '-p', 'maneuver:=paper1',
                             '-p', 'rate_hz:=100.0', '-p', 'wait_for_subscribers:=30.0',
                             # the probe is the only subscriber of tracking_error: wait for it
                             '-p', 'wait_for_topics:=[/agv1/setpoint, /agv2/setpoint, '
