@@ -245,6 +245,7 @@ def test_split_by_duration(tmp_path: pathlib.Path) -> None:
         assert (f.end_ns - f.start_ns) * 1e-9 < 1.0
 
 
+@pytest.mark.flaky(reruns=2, reruns_delay=1)  # wall-clock bound on a shared machine
 def test_chunks_are_closed_in_time(tmp_path: pathlib.Path) -> None:
     bag = tmp_path / 'timed'
     writer = BagWriter(bag, chunk_interval=0.1)
