@@ -233,6 +233,8 @@ def _core_ball_top(leg: tuple[Any, ...], q: Vec, R: tuple[Any, ...], qd: Vec | N
     g2 = gd * gd
     gdd = (qdd[2] + ap[2] + wwp[2] + g2 * rz) / lc
     res['gdd'] = gdd
+    res['rigid'] = (p, wp, ap, wwp)
+    res['g2'] = g2
     res['bdd'] = (qdd[0] + ap[0] + wwp[0] + g2 * r[0] - gdd * xr[0],
                   qdd[1] + ap[1] + wwp[1] + g2 * r[1] - gdd * xr[1], bad)
     return res
@@ -286,41 +288,54 @@ def _core_ball_bottom(leg: tuple[Any, ...], q: Vec, R: tuple[Any, ...], qd: Vec 
     c2 = gd * (2.0 * _dot(w, x) + gd)
     gdd = (qdd[2] + ae[2] + ww[2] - c1 * x[2] + c2 * rz) / xr[2]
     res['gdd'] = gdd
+    res['rigid'] = (e, we, ae, ww)
+    res['g2'] = gd * gd
     res['bdd'] = (qdd[0] + ae[0] + ww[0] - c1 * x[0] + c2 * r[0] - gdd * xr[0],
                   qdd[1] + ae[1] + ww[1] - c1 * x[1] + c2 * r[1] - gdd * xr[1], bad)
     return res
 
 
-def _lin(*terms: tuple[Any, Vec]) -> Vec:
-    """Linear combination ``sum(c * v)`` of component vectors."""
-    return tuple(sum(c * v[k] for c, v in terms) for k in range(3))
-
-
 def _jerk(res: dict[str, Any], frame_turns: bool, w: Vec, wd: Vec, qddd: Vec,
           wdd: Vec) -> tuple[Any, Vec]:
-    """Jerk level for either layout, from the generic rigid-leg relations (module docstring).
+    """Jerk level for either layout (module docstring), in closed form.
 
-    ``omega_f`` (the leg-plane frame's rate) is ``omega`` for ball_bottom and zero for ball_top.
+    With ``E`` the vector from the platform to the point whose jerk is wanted (``p`` for
+    ball_top, ``e = b - q`` for ball_bottom), fixed in the platform but for the leg turning
+    in its plane, and the relative derivatives of the leg vector ``r`` in its plane frame
+    (``delta r = gd (x x r)``, ``delta (x x r) = -gd r`` since ``x . r = 0``)::
+
+        b_dddot = q_dddot + P3(E) - r_dddot_rel - [frame turns] 3 (wd x d1 + w x (w x d1 + d2))
+
+    with ``P3(E) = wdd x E + 2 wd x (w x E) + w x (wd x E + w x (w x E))`` the jerk of a
+    platform-fixed point, ``d1 = gd (x x r)``, ``d2 = gdd (x x r) - gd^2 r`` the first two
+    relative derivatives of ``r`` and ``r_dddot_rel = gddd (x x r) - 3 gd gdd r
+    - gd^3 (x x r)``. ``omega_f`` (the leg-plane frame's rate) is ``omega`` for ball_bottom
+    and zero for ball_top.
     """
-    p, r, x, xr = res['p'], res['r'], res['x'], res['xr']
+    r, xr = res['r'], res['xr']
+    big_e, we, ae, ww = res['rigid']
     gd, gdd = res['gd'], res['gdd']
-    zero = (0.0, 0.0, 0.0)
-    wf, af, jf = (w, wd, wdd) if frame_turns else (zero, zero, zero)
-    x_dot = _cross(wf, x)
-    x_ddot = _lin((1.0, _cross(af, x)), (1.0, _cross(wf, x_dot)))
-    w_leg = _lin((1.0, wf), (gd, x))
-    a_leg = _lin((1.0, af), (gdd, x), (gd, x_dot))
-    r_dot = _cross(w_leg, r)
-    r_ddot = _lin((1.0, _cross(a_leg, r)), (1.0, _cross(w_leg, r_dot)))
-    j_known = _lin((1.0, jf), (2.0 * gdd, x_dot), (gd, x_ddot))          # j_leg - gddd x
-    rest = _lin((1.0, _cross(j_known, r)), (2.0, _cross(a_leg, r_dot)),
-                (1.0, _cross(w_leg, r_ddot)))                           # r_dddot - gddd xr
-    p_dot = _cross(w, p)
-    p_ddot = _lin((1.0, _cross(wd, p)), (1.0, _cross(w, p_dot)))
-    m = _lin((1.0, qddd), (1.0, _cross(wdd, p)), (2.0, _cross(wd, p_dot)),
-             (1.0, _cross(w, p_ddot)), (-1.0, rest))                    # b_dddot + gddd xr
-    gddd = m[2] / res['lS']
-    return gddd, (m[0] - gddd * xr[0], m[1] - gddd * xr[1], res['bad'])
+    c1 = _cross(wdd, big_e)
+    c2 = _cross(wd, we)
+    c3 = _cross(w, (ae[0] + ww[0], ae[1] + ww[1], ae[2] + ww[2]))
+    k_r = 3.0 * gd * gdd
+    k_xr = res['g2'] * gd
+    m0 = qddd[0] + c1[0] + 2.0 * c2[0] + c3[0] + k_r * r[0] + k_xr * xr[0]
+    m1 = qddd[1] + c1[1] + 2.0 * c2[1] + c3[1] + k_r * r[1] + k_xr * xr[1]
+    m2 = qddd[2] + c1[2] + 2.0 * c2[2] + c3[2] + k_r * r[2] + k_xr * xr[2]
+    if frame_turns:
+        # 3 (wd x d1 + w x (w x d1 + d2)) with d1 = gd xr, d2 = gdd xr - gd^2 r
+        g2 = res['g2']
+        wxr = _cross(w, xr)
+        f = (gd * wxr[0] + gdd * xr[0] - g2 * r[0], gd * wxr[1] + gdd * xr[1] - g2 * r[1],
+             gd * wxr[2] + gdd * xr[2] - g2 * r[2])
+        wf = _cross(w, f)
+        dxr = _cross(wd, xr)
+        m0 = m0 - 3.0 * (gd * dxr[0] + wf[0])
+        m1 = m1 - 3.0 * (gd * dxr[1] + wf[1])
+        m2 = m2 - 3.0 * (gd * dxr[2] + wf[2])
+    gddd = m2 / res['lS']
+    return gddd, (m0 - gddd * xr[0], m1 - gddd * xr[1], res['bad'])
 
 
 # --------------------------------------------------------------------------- public entry
