@@ -82,7 +82,7 @@ singularity.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -185,7 +185,7 @@ class LegForces:
 # Written once on components so that the same code runs on numpy arrays of samples (batches,
 # processed in cache-sized chunks) and on Python floats (one sample, where numpy's per-call
 # overhead would dominate). Legs are separate variables; a vector is a tuple of 3 components.
-Vec = tuple[Any, Any, Any]
+Vec = Sequence[Any]
 _CHUNK = 4096
 _DEFAULT_LIMITS = DynamicsLimits()
 _INF = math.inf
@@ -353,46 +353,77 @@ def characteristic_length(mech: MechanismLike) -> float:
     return length if length > 0.0 else 1.0
 
 
+_LAST_CONSTANTS: tuple[Any, Any, Any] = (None, None, None)
+
+
+def _constants(mech: MechanismLike, params: PlatformParams
+               ) -> tuple[float, float, tuple[float, ...], tuple[float, ...]]:
+    """``L^2``, mass, gravity and row-major inertia; the last (mechanism, parameters) pair is
+    remembered (both are frozen)."""
+    global _LAST_CONSTANTS
+    last_mech, last_params, last = _LAST_CONSTANTS
+    if last_mech is mech and last_params is params:
+        return last
+    length = characteristic_length(mech)
+    out = (length * length, float(params.mass), tuple(params.gravity.tolist()),
+           tuple(params.inertia.ravel().tolist()))
+    _LAST_CONSTANTS = (mech, params, out)
+    return out
+
+
 def _leg_inputs(ball_top: bool, p_abs: list[Vec], r: list[Vec]) -> list[Vec]:
     return p_abs if ball_top else [_sub(p_abs[i], r[i]) for i in range(3)]
 
 
-def _single(ball_top: bool, params: PlatformParams, l2: float, limits: DynamicsLimits,
-            arrays: list[Any]) -> LegForces:
+def _single(ball_top: bool, consts: tuple[float, float, tuple[float, ...], tuple[float, ...]],
+            limits: DynamicsLimits, arrays: list[Any]) -> LegForces:
     """One sample on Python floats (same arithmetic as the batched path)."""
-    p_abs, r, x, y = ([tuple(leg) for leg in a] for a in arrays[:4])
-    R = tuple(arrays[4][0] + arrays[4][1] + arrays[4][2])
-    w, wd, qdd = (tuple(a) for a in arrays[5:])
-    force, moment = _wrench_core(params.mass, tuple(params.gravity.tolist()),
-                                 tuple(params.inertia.ravel().tolist()), R, w, wd, qdd)
+    l2, mass, gravity, inertia = consts
+    p_abs, r, x, y = arrays[:4]
+    R = arrays[4][0] + arrays[4][1] + arrays[4][2]
+    w, wd, qdd = arrays[5:]
+    force, moment = _wrench_core(mass, gravity, inertia, R, w, wd, qdd)
     f, cond = _legs_core(_leg_inputs(ball_top, p_abs, r), y, force, moment, l2,
                          _recip_float, _sqrt_float)
     condition = cond if cond == cond else _INF
     mom = [_cross(f[i], r[i]) for i in range(3)]  # -r x f
     axial = [_dot(f[i], r[i]) / math.sqrt(_dot(r[i], r[i])) for i in range(3)]
     transverse = [_dot(f[i], x[i]) for i in range(3)]
-    normal = [f[i][2] for i in range(3)]
-    lift_off = [not normal[i] > 0.0 and normal[i] == normal[i] for i in range(3)]
+    normal = [fi[2] for fi in f]
+    lift_off = [not n > 0.0 and n == n for n in normal]
     mu = [_INF if lift_off[i] else _sqrt_float(f[i][0] * f[i][0] + f[i][1] * f[i][1])
           / normal[i] for i in range(3)]
     finite = all(math.isfinite(v) for v in axial + transverse)
-    zeros = np.zeros((3, 3))
-    moment_arr: FloatArray = np.array(mom)
-    force_arr: FloatArray = np.array(f)
+    max_mu = limits.max_mu
+    # One array per type; the outputs are views of it.
+    values: list[float] = []
+    for fi in f:
+        values += fi
+    for fi in f:
+        values += (-fi[0], -fi[1], -fi[2])
+    for mi in mom:
+        values += mi
+    values += [0.0] * 9
+    values += axial + transverse + normal + mu
+    values.append(condition)
+    out = np.array(values)
+    vecs = out[:36].reshape(4, 3, 3)
+    flags = np.array([not condition <= limits.max_condition, finite and math.isfinite(condition)]
+                     + lift_off + [m > max_mu for m in mu])
     return LegForces(
-        force_on_agv=-force_arr,
-        moment_on_agv=moment_arr if ball_top else zeros,
-        force_on_platform=force_arr,
-        moment_on_platform=zeros if ball_top else moment_arr,
-        axial_force=np.array(axial),
-        transverse_force=np.array(transverse),
-        normal_force=np.array(normal),
-        mu=np.array(mu),
-        condition=np.array(condition),
-        ill_conditioned=np.array(not condition <= limits.max_condition),
-        lift_off=np.array(lift_off),
-        friction_exceeded=np.array([m > limits.max_mu for m in mu]),
-        valid=np.array(finite and math.isfinite(condition)),
+        force_on_agv=vecs[1],
+        moment_on_agv=vecs[2] if ball_top else vecs[3],
+        force_on_platform=vecs[0],
+        moment_on_platform=vecs[3] if ball_top else vecs[2],
+        axial_force=out[36:39],
+        transverse_force=out[39:42],
+        normal_force=out[42:45],
+        mu=out[45:48],
+        condition=out[48, ...],
+        ill_conditioned=flags[0, ...],
+        lift_off=flags[2:5],
+        friction_exceeded=flags[5:8],
+        valid=flags[1, ...],
     )
 
 
@@ -441,8 +472,8 @@ def platform_inverse_dynamics(
     if mech.layout not in LAYOUTS:
         raise ValueError(f'unknown layout {mech.layout!r}; expected one of {LAYOUTS}')
     ball_top = mech.layout == 'ball_top'
-    length = characteristic_length(mech)
-    l2 = length * length
+    consts = _constants(mech, params)
+    l2, _, gravity, inertia = consts
     legs = [np.asarray(a, dtype=np.float64) for a in (ik.p_abs, ik.r, ik.x_leg, ik.y_leg)]
     R_ = np.asarray(R, dtype=np.float64)
     vecs = [np.asarray(a, dtype=np.float64) for a in (omega, omega_dot, q_ddot)]
@@ -450,7 +481,7 @@ def platform_inverse_dynamics(
     batch = shapes[0] if all(s == shapes[0] for s in shapes) else np.broadcast_shapes(*shapes)
 
     if batch == ():
-        return _single(ball_top, params, l2, limits, [a.tolist() for a in legs + [R_] + vecs])
+        return _single(ball_top, consts, limits, [a.tolist() for a in legs + [R_] + vecs])
 
     n = int(np.prod(batch, dtype=np.int64))
     p_abs, r, x_leg, y_leg = (np.broadcast_to(a, batch + (3, 3)).reshape(n, 3, 3)
@@ -458,8 +489,6 @@ def platform_inverse_dynamics(
     R_ = np.broadcast_to(R_, batch + (3, 3)).reshape(n, 9)
     omega_, omega_dot_, q_ddot_ = (np.broadcast_to(a, batch + (3,)).reshape(n, 3)
                                    for a in vecs)
-    gravity = tuple(params.gravity.tolist())
-    inertia = tuple(params.inertia.ravel().tolist())
     force: FloatArray = np.empty((n, 3, 3))
     force_on_agv: FloatArray = np.empty((n, 3, 3))
     moment: FloatArray = np.empty((n, 3, 3))
@@ -472,7 +501,7 @@ def platform_inverse_dynamics(
         for start in range(0, n, _CHUNK):
             c = slice(start, min(start + _CHUNK, n))
             p_c, r_c, x_c, y_c = (_vecs_of(a[c]) for a in (p_abs, r, x_leg, y_leg))
-            wrench = _wrench_core(params.mass, gravity, inertia,
+            wrench = _wrench_core(consts[1], gravity, inertia,
                                   tuple(np.ascontiguousarray(R_[c].T)),
                                   _vec_of(omega_[c]), _vec_of(omega_dot_[c]),
                                   _vec_of(q_ddot_[c]))

@@ -88,7 +88,7 @@ so their results are identical.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -110,7 +110,7 @@ _CHUNK = 4096
 _NAN = math.nan
 _VEC_NAMES = ('p', 'top', 'b', 'r', 'x', 'y', 'z', 'bd', 'bdd', 'bddd')
 _SCA_NAMES = ('gd', 'gdd', 'gddd')
-Vec = tuple[Any, ...]   # three components: floats or broadcastable arrays
+Vec = Sequence[Any]   # three components: floats or broadcastable arrays
 
 
 @dataclass(frozen=True)
@@ -186,7 +186,7 @@ def _bad_array(ok: NDArray[np.bool_]) -> NDArray[np.float64]:
     return np.where(ok, 0.0, _NAN)
 
 
-def _platform_point(R: tuple[Any, ...], px: Any, py: Any, pz: Any) -> Vec:
+def _platform_point(R: Sequence[Any], px: Any, py: Any, pz: Any) -> Vec:
     """``R p`` for the attachment points (``pz`` None when all heights are zero)."""
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
     if pz is None:
@@ -196,7 +196,7 @@ def _platform_point(R: tuple[Any, ...], px: Any, py: Any, pz: Any) -> Vec:
 
 
 # --------------------------------------------------------------------------- layout cores
-def _core_ball_top(leg: tuple[Any, ...], q: Vec, R: tuple[Any, ...], qd: Vec | None,
+def _core_ball_top(leg: tuple[Any, ...], q: Vec, R: Sequence[Any], qd: Vec | None,
                    w: Vec | None, qdd: Vec | None, wd: Vec | None, tol2: float,
                    sqrt: Callable[[Any], Any], bad_of: Callable[[Any], Any]) -> dict[str, Any]:
     """Ball joints at the platform (paper 2.1): eqs. 1-4 and the rates derived above."""
@@ -240,7 +240,7 @@ def _core_ball_top(leg: tuple[Any, ...], q: Vec, R: tuple[Any, ...], qd: Vec | N
     return res
 
 
-def _core_ball_bottom(leg: tuple[Any, ...], q: Vec, R: tuple[Any, ...], qd: Vec | None,
+def _core_ball_bottom(leg: tuple[Any, ...], q: Vec, R: Sequence[Any], qd: Vec | None,
                       w: Vec | None, qdd: Vec | None, wd: Vec | None, tol2: float,
                       sqrt: Callable[[Any], Any], bad_of: Callable[[Any], Any]
                       ) -> dict[str, Any]:
@@ -412,13 +412,17 @@ def platform_ik(mech: Mechanism, q: ArrayLike, R: ArrayLike, q_dot: ArrayLike | 
         raise ValueError('acceleration IK needs the velocity level: give q_dot and/or omega')
     if jerk is not None and acc is None:
         raise ValueError('jerk IK needs the acceleration level: give q_ddot and/or omega_dot')
-    rates = [a for pair in (vel, acc, jerk) if pair is not None for a in pair]
+    rates: list[NDArray[np.float64]] = []
+    n_levels = 0
+    for pair in (vel, acc, jerk):
+        if pair is not None:
+            rates += pair
+            n_levels += 1
     if q_arr.ndim == 1 and R_arr.ndim == 2 and all(a.ndim == 1 for a in rates):
         shape: tuple[int, ...] = ()
     else:
         shape = np.broadcast_shapes(q_arr.shape[:-1], R_arr.shape[:-2],
                                     *(a.shape[:-1] for a in rates))
-    n_levels = sum(pair is not None for pair in (vel, acc, jerk))
     ball_top = mech.layout == 'ball_top'
     tol2 = float(singular_tol) ** 2
     if math.prod(shape) == 1:
@@ -430,9 +434,9 @@ def _single(mech: Mechanism, ball_top: bool, shape: tuple[int, ...], q: NDArray[
             R: NDArray[np.float64], rates: list[NDArray[np.float64]], n_levels: int,
             tol2: float) -> PlatformIK:
     """One pose: the component code on Python floats (see module docstring)."""
-    qf = tuple(q.reshape(3).tolist())
-    Rf = tuple(R.reshape(9).tolist())
-    rf = [tuple(a.reshape(3).tolist()) for a in rates]
+    qf = q.ravel().tolist()
+    Rf = R.ravel().tolist()
+    rf = [a.ravel().tolist() for a in rates]
     qd, w = (rf[0], rf[1]) if n_levels >= 1 else (None, None)
     qdd, wd = (rf[2], rf[3]) if n_levels >= 2 else (None, None)
     core = _core_ball_top if ball_top else _core_ball_bottom
@@ -444,10 +448,13 @@ def _single(mech: Mechanism, ball_top: bool, shape: tuple[int, ...], q: NDArray[
     vec_names = _VEC_NAMES[:7 + n_levels]
     sca_names = ('sin_e', 'sin_g', 'cos_g') + _SCA_NAMES[:n_levels]
     # One numpy call for all vectors and one for all scalars; the outputs are views.
-    vec = np.array([v for key in vec_names for res in legs for v in res[key]])
-    vec = vec.reshape((len(vec_names),) + shape + (3, 3))
-    sca = np.array([res[key] for key in sca_names for res in legs])
-    sca = sca.reshape((len(sca_names),) + shape + (3,))
+    flat: list[float] = []
+    for key in vec_names:
+        for res in legs:
+            flat += res[key]
+    vec = np.array(flat).reshape((len(vec_names),) + shape + (3, 3))
+    flat = [res[key] for key in sca_names for res in legs]
+    sca = np.array(flat).reshape((len(sca_names),) + shape + (3,))
     elevation = np.arcsin(sca[0])
     gamma = elevation.copy() if ball_top else np.arctan2(sca[1], sca[2])
     return PlatformIK(
