@@ -3,8 +3,9 @@ recorder while the paper's maneuver 1 is played back and forth.
 
 One scenario (module fixture, about a minute) and several checks of it. The launcher
 (``--respawn``) restarts the drivers and the controller; the recorder is restarted by the
-test into a fresh bag directory (the launcher's own respawn of the recorder does not work yet,
-see ``test_launcher_respawns_the_recorder_into_a_new_bag``). For every fault the scenario
+test into a fresh bag directory (the launcher's own respawn of the recorder, into ``bag.1``
+beside ``bag``, is ``test_launcher_respawns_the_recorder_into_a_new_bag``). For every fault
+the scenario
 measures, from the SIGKILL:
 
 * the report -- the controller's ``agvpm: agv<i> link`` status going ERROR on /diagnostics and
@@ -567,31 +568,56 @@ def test_restarted_recorder_records(scenario: Scenario) -> None:
     assert not problems, '\n'.join(problems)
 
 
-@pytest.mark.xfail(strict=True, reason='agvpm launch --respawn restarts the recorder with the '
-                   'same -o directory, which the bag writer refuses (exists and is not empty)')
 def test_launcher_respawns_the_recorder_into_a_new_bag(procs: Procs, tmp_path: pathlib.Path
                                                         ) -> None:
+    """``agvpm launch --respawn recorder``: SIGKILL of the recorder, the launcher restarts it
+    into ``<run>/bag.1`` (the writer refuses the old directory), the new one records, and the
+    killed one's bag is left to ``agvpm bag recover`` (read back with rosbags)."""
+    from test_bag_support import run_tool
     launch = procs.python('agvpm_bringup.tools.launch', '--only', 'recorder', '--respawn',
                           'recorder', '--respawn-delay', '0.2', '--runs-dir', str(tmp_path),
                           '--color', 'never')
+    # something for both recorders to record (a suite topic, 50 Hz)
+    procs.python('agvpm_bringup.tools.pub', '/platform/status', 'agvpm_msgs/msg/MotionBaseStatus',
+                 '{}', '--rate', '50', '--wait-subscribers', '30')
 
     def pids() -> list[int]:
         return [int(p) for p in re.findall(r'started recorder \(pid (\d+)\)',
                                            procs.log(launch))]
 
+    def size(pattern: str) -> int:
+        return sum(p.stat().st_size for p in tmp_path.glob(pattern))
+
+    # the first recorder has closed a chunk or two of /platform/status
     deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and not list(tmp_path.glob('*/bag/*.mcap')):
+    while time.monotonic() < deadline and size('*/bag/*.mcap') < 4_000:
         time.sleep(0.05)
-    assert list(tmp_path.glob('*/bag/*.mcap')), procs.log(launch)
+    assert size('*/bag/*.mcap') >= 4_000, procs.log(launch)
     os.kill(pids()[0], signal.SIGKILL)
     deadline = time.monotonic() + 15
     while time.monotonic() < deadline and len(pids()) < 2:
         time.sleep(0.05)
-    time.sleep(3.0)  # a recorder that fails at start has exited (and been restarted) by now
+    # the new recorder records (python starts slowly on two loaded cores), and goes on
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and size('*/bag.1/*.mcap') < 4_000:
+        time.sleep(0.05)
+    time.sleep(1.0)  # a recorder that failed at start would have exited by now
     log = procs.log(launch)
     assert len(pids()) == 2, log
     assert 'exited (code' not in log, log
-    assert len(list(tmp_path.glob('*/*/*.mcap'))) == 2, log
+    (run,) = tmp_path.iterdir()
+    assert sorted(p.relative_to(run).as_posix() for p in run.glob('*/*.mcap')) == [
+        'bag.1/bag.1_0.mcap', 'bag/bag_0.mcap'], log
+    assert f'-o {run / "bag.1"}' in log, log
+    # the new recorder finishes its bag on a stop; the killed one's is recovered
+    launch.send_signal(signal.SIGINT)
+    assert launch.wait(timeout=30) == 0, procs.log(launch)
+    assert (run / 'bag.1' / 'metadata.yaml').exists(), procs.log(launch)
+    assert not (run / 'bag' / 'metadata.yaml').exists()
+    res = run_tool('agvpm_bringup.tools.bag', 'recover', str(run / 'bag'))
+    assert res.returncode == 0, res.stdout + res.stderr
+    for bag in ('bag', 'bag.1'):  # read with rosbags, an independent reader
+        assert _bag_messages(run / bag).get('/platform/status'), f'{bag}: nothing recorded'
 
 
 if __name__ == '__main__':

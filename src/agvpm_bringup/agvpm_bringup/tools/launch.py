@@ -14,6 +14,12 @@ what code and stops the others (``--respawn NAMES`` restarts those instead, with
 back-off; a maneuver publisher that ends with code 0 has simply finished). ``--only
 agv2,agv3`` starts a subset, e.g. the drivers on another machine of the same ROS domain.
 
+A respawned recorder writes a new bag beside the old one: ``<run_dir>/bag`` first, then
+``<run_dir>/bag.1``, ``bag.2``, ... (the first free name), because the bag writer refuses a
+directory that holds a bag already, and the bag of a recorder that was killed is left as it
+is, to be repaired with ``agvpm bag recover <run_dir>/bag``. (In a ``--table`` file, the
+entry key ``"output_dir"`` names the word of ``cmd`` that is replaced so on a restart.)
+
 The launcher is plain process management: it does not import rclpy. Children run in their
 own process groups (a signal reaches a child's own subprocesses too) and, on Linux, receive
 SIGTERM if the launcher itself dies.
@@ -75,6 +81,10 @@ class ProcessSpec:
         Stopped after all the others (the recorder, so it records the shutdown).
     env : mapping of str to str
         Extra environment variables for this process.
+    output_dir : str or None
+        A word of ``argv`` that is a directory the process creates and will not reuse (the
+        recorder's bag, ``-o DIR``): the n-th restart gets ``DIR.n`` instead, or the next
+        free ``DIR.<k>`` (see :meth:`restart_argv`).
     """
 
     name: str
@@ -83,6 +93,21 @@ class ProcessSpec:
     may_finish: bool = False
     stop_last: bool = False
     env: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    output_dir: str | None = None
+
+    def restart_argv(self, restart: int) -> tuple[str, ...]:
+        """The command line of the ``restart``-th restart (0: the first start).
+
+        With :attr:`output_dir`, that word becomes ``<output_dir>.<k>`` with the smallest
+        ``k >= restart`` whose directory does not exist yet; otherwise :attr:`argv`.
+        """
+        if self.output_dir is None or restart == 0:
+            return self.argv
+        k = restart
+        while os.path.exists(f'{self.output_dir}.{k}'):
+            k += 1
+        new = f'{self.output_dir}.{k}'
+        return tuple(new if w == self.output_dir else w for w in self.argv)
 
 
 def default_params_file() -> pathlib.Path:
@@ -149,9 +174,9 @@ def build_table(params_file: str | os.PathLike[str], *, maneuver: str | None = N
         if module_exists(recorder_module):
             if run_dir is None:
                 raise ValueError('record needs a run_dir')
-            table.append(ProcessSpec(RECORDER, (python, '-m', recorder_module, '-o',
-                                                os.fspath(pathlib.Path(run_dir) / 'bag')),
-                                     module=recorder_module, stop_last=True))
+            bag = os.fspath(pathlib.Path(run_dir) / 'bag')
+            table.append(ProcessSpec(RECORDER, (python, '-m', recorder_module, '-o', bag),
+                                     module=recorder_module, stop_last=True, output_dir=bag))
         elif warn is not None:
             warn(f'recorder module {recorder_module} is not installed: not recording')
     table.append(ProcessSpec('controller', (python, '-m', 'agvpm_bringup.nodes.controller',
@@ -177,9 +202,11 @@ def load_table(path: str | os.PathLike[str], substitutions: Mapping[str, str]
     """Read a process table from a JSON file (replacing the built-in one).
 
     The file holds a list of objects ``{"name": ..., "cmd": [...] or "shell words",
-    "may_finish": false, "stop_last": false, "env": {}}``. In every command word the
-    tokens ``{python}``, ``{params}`` and ``{run_dir}`` are replaced by ``substitutions``
-    (plain replacement, so other braces, e.g. in ``python -c`` code, are left alone).
+    "may_finish": false, "stop_last": false, "env": {}, "output_dir": null}``. In every
+    command word (and ``output_dir``) the tokens ``{python}``, ``{params}`` and
+    ``{run_dir}`` are replaced by ``substitutions`` (plain replacement, so other braces,
+    e.g. in ``python -c`` code, are left alone). ``output_dir``: see
+    :attr:`ProcessSpec.output_dir`.
     """
     data = json.loads(pathlib.Path(path).read_text())
     if not isinstance(data, list):
@@ -190,12 +217,20 @@ def load_table(path: str | os.PathLike[str], substitutions: Mapping[str, str]
             raise ValueError(f'{path}: each entry needs "name" and "cmd": {entry!r}')
         cmd = entry['cmd']
         words = shlex.split(cmd) if isinstance(cmd, str) else [str(w) for w in cmd]
+        output_dir = entry.get('output_dir')
+        output_dir = None if output_dir is None else str(output_dir)
         for key, value in substitutions.items():
             words = [w.replace('{' + key + '}', value) for w in words]
+            if output_dir is not None:
+                output_dir = output_dir.replace('{' + key + '}', value)
+        if output_dir is not None and output_dir not in words:
+            raise ValueError(f'{path}: "output_dir" {output_dir!r} is not a word of the '
+                             f'command of {entry["name"]!r}')
         table.append(ProcessSpec(str(entry['name']), tuple(words),
                                  may_finish=bool(entry.get('may_finish', False)),
                                  stop_last=bool(entry.get('stop_last', False)),
-                                 env={str(k): str(v) for k, v in entry.get('env', {}).items()}))
+                                 env={str(k): str(v) for k, v in entry.get('env', {}).items()},
+                                 output_dir=output_dir))
     return table
 
 
@@ -319,6 +354,7 @@ class Launcher:
         self._stop_signal: str | None = None
         self._failures: dict[str, int] = {}
         self._pending: dict[str, float] = {}  # name -> monotonic time of the restart
+        self._starts: dict[str, int] = {}  # name -> how often it was started
         self._preexec = _parent_death_signal()
         width = max([len(s.name) for s in self.table] + [len('launch')]) + 2
         self._prefix = {}
@@ -350,8 +386,10 @@ class Launcher:
     # processes ---------------------------------------------------------------------------
     def start(self, spec: ProcessSpec) -> None:
         env = {**self.env, **spec.env}
+        restart = self._starts.get(spec.name, 0)
+        argv = spec.restart_argv(restart)
         try:
-            proc = subprocess.Popen(list(spec.argv), stdin=subprocess.DEVNULL,
+            proc = subprocess.Popen(list(argv), stdin=subprocess.DEVNULL,
                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                     env=env, start_new_session=True,
                                     preexec_fn=self._preexec)
@@ -362,7 +400,8 @@ class Launcher:
                                   name=f'launch-{spec.name}', daemon=True)
         reader.start()
         self.children[spec.name] = _Child(spec, proc, reader)
-        self.log(f'started {spec.name} (pid {proc.pid}): {_command_line(spec.argv)}')
+        self._starts[spec.name] = restart + 1
+        self.log(f'started {spec.name} (pid {proc.pid}): {_command_line(argv)}')
 
     def request_stop(self, signum: int, frame: Any = None) -> None:
         """Signal handler: the first signal stops the launch, later ones hurry the stop."""
