@@ -16,7 +16,7 @@ from .dynamics import (
     synchro_drive_mass_matrix,
     synchro_drive_twist_map,
 )
-from .kinematics import AgvMotion, SteerTracker, agv_ik, first_motion_heading
+from .kinematics import AgvMotion, SteerState, SteerTracker, agv_ik, first_motion_heading
 from .params import AgvLimits, AgvParams, default_wheel_positions, load_ros_parameters
 from .sim import AgvHardware, AgvState, SimulatedAgv
 
@@ -28,6 +28,7 @@ __all__ = [
     'AgvState',
     'AgvTorques',
     'SimulatedAgv',
+    'SteerState',
     'SteerTracker',
     'agv_ik',
     'agv_inverse_dynamics',

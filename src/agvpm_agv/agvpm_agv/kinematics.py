@@ -65,7 +65,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .params import AgvParams
 
-__all__ = ['AgvMotion', 'SteerTracker', 'agv_ik', 'first_motion_heading']
+__all__ = ['AgvMotion', 'SteerState', 'SteerTracker', 'agv_ik', 'first_motion_heading']
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -209,9 +209,13 @@ def _constants(params: AgvParams) -> _Constants:
     return consts
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class _State:
-    """Carry-over between samples, per AGV (batch shape ``shape`` flattened)."""
+    """Carry-over between samples, per AGV (batch shape ``shape`` flattened).
+
+    Never changed after construction (each sample makes a new one), so that snapshots
+    (:class:`SteerState`) may share it.
+    """
 
     shape: tuple[int, ...]
     ref: list[float]  # filled raw angle of the last sample; NaN: unknown [rad]
@@ -714,6 +718,28 @@ def first_motion_heading(
     return np.asarray(heading.reshape(batch), dtype=np.float64)
 
 
+class SteerState:
+    """Snapshot of the streaming state of a :class:`SteerTracker` (:meth:`SteerTracker.state`).
+
+    Immutable and opaque: it shares no mutable data with the tracker, so it stays valid
+    while the tracker goes on, and one snapshot may be restored any number of times.
+    Taking and restoring one costs well under a microsecond (no copy of arrays).
+    """
+
+    __slots__ = ('_initial', '_sample')
+
+    def __init__(self, initial: FloatArray | None, sample: _State | None) -> None:
+        self._initial = initial
+        self._sample = sample
+
+    def __repr__(self) -> str:
+        sample = self._sample
+        if sample is None:
+            return f'SteerState(initial={self._initial!r})'
+        return (f'SteerState(ref={list(sample.ref)}, branch={list(sample.branch)}, '
+                f'prev_rate={list(sample.prev_rate)})')
+
+
 class SteerTracker:
     """Streaming AGV inverse kinematics: one sample per :meth:`update` (eqs 20-24).
 
@@ -745,9 +771,36 @@ class SteerTracker:
 
     def reset(self, initial_heading: ArrayLike | None = None) -> None:
         """Forget the history; optionally set the current wheel heading [rad]."""
-        self._initial = None if initial_heading is None else np.asarray(
-            initial_heading, dtype=np.float64)
+        initial = None
+        if initial_heading is not None:
+            initial = np.array(initial_heading, dtype=np.float64)
+            initial.flags.writeable = False  # shared by snapshots
+        self._initial = initial
         self._state: _State | None = None
+
+    def state(self) -> SteerState:
+        """Snapshot of the streaming state (held heading, branch, previous steer rate).
+
+        Returns
+        -------
+        SteerState
+            Immutable; :meth:`restore` puts this tracker (or another one with the same
+            ``params``) back into exactly this state, e.g. to undo a trial :meth:`update`.
+        """
+        return SteerState(self._initial, self._state)
+
+    def restore(self, state: SteerState) -> None:
+        """Return to a state taken by :meth:`state`; later updates continue from there.
+
+        Parameters
+        ----------
+        state : SteerState
+            A snapshot of this tracker, or of one with the same ``params``.
+        """
+        if not isinstance(state, SteerState):
+            raise TypeError(f'expected a SteerState, got {type(state).__name__}')
+        self._initial = state._initial
+        self._state = state._sample
 
     @property
     def heading(self) -> FloatArray | None:

@@ -229,6 +229,42 @@ def test_trajectory_equals_streaming(planar, reversing, use_jerk, reverse):
     assert tracker.heading is None
 
 
+@pytest.mark.parametrize('use_jerk', [True, False])
+def test_tracker_state_and_restore(planar, reversing, use_jerk):
+    """A restored snapshot continues exactly where it was taken, whatever came after it."""
+    params = AgvParams()
+    dt = 1e-3
+    t = np.arange(0.0, 2.0, dt)
+    smooth = planar(np.random.default_rng(6), t, turns=1.0)
+    stop = reversing(t, 2.5)
+    traj = type(smooth)(*(np.concatenate([s[:, :2], p], axis=1)
+                          for s, p in zip(smooth, stop, strict=True)))
+    jerk = traj.b_dddot if use_jerk else [None] * len(t)
+    expected, _ = _stream(params, traj, use_jerk, dt, np.array([0.1, -3.0, 7.0]))
+    seed = np.array([0.1, -3.0, 7.0])
+    tracker = SteerTracker(params, initial_heading=seed)
+    before = tracker.state()
+    seed[:] = 5.0  # the tracker keeps its own copy of the initial heading
+    k0 = 1200      # the third AGV has stopped and reversed by then
+    for k in range(k0):
+        tracker.update(traj.b_dot[k], traj.b_ddot[k], jerk[k], dt)
+    saved = tracker.state()
+    heading = tracker.heading
+    for k in range(300, 400):  # trial updates from elsewhere on the trajectory
+        tracker.update(-traj.b_dot[k], traj.b_ddot[k], jerk[k], dt)
+    assert not np.allclose(tracker.heading, heading)
+    tracker.restore(saved)
+    np.testing.assert_array_equal(tracker.heading, heading)
+    for k in range(k0, k0 + 50):
+        m = tracker.update(traj.b_dot[k], traj.b_ddot[k], jerk[k], dt)
+        _assert_motion_equal(m, _Fields({name: v[k] for name, v in expected.items()}))
+    tracker.restore(before)
+    m = tracker.update(traj.b_dot[0], traj.b_ddot[0], jerk[0], dt)
+    _assert_motion_equal(m, _Fields({name: v[0] for name, v in expected.items()}))
+    with pytest.raises(TypeError):
+        tracker.restore(None)
+
+
 def test_batch_equals_single(planar):
     params = AgvParams()
     t = np.linspace(0.0, 2.0, 201)

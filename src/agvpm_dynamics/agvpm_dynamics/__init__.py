@@ -12,7 +12,14 @@ matplotlib only by the paper reproduction's plotting. No ROS imports.
   (console script ``agvpm paper``).
 """
 
-from .chain import ChainConfig, ChainFlags, ChainResult, ChainStepper, solve_trajectory
+from .chain import (
+    ChainConfig,
+    ChainFlags,
+    ChainResult,
+    ChainState,
+    ChainStepper,
+    solve_trajectory,
+)
 from .params import DynamicsLimits, PlatformParams, solid_cylinder_inertia
 from .platform import LegForces, platform_inverse_dynamics, platform_wrench
 
@@ -20,6 +27,7 @@ __all__ = [
     'ChainConfig',
     'ChainFlags',
     'ChainResult',
+    'ChainState',
     'ChainStepper',
     'DynamicsLimits',
     'LegForces',

@@ -33,6 +33,7 @@ from agvpm_agv import (
     AgvMotion,
     AgvParams,
     AgvTorques,
+    SteerState,
     SteerTracker,
     agv_ik,
     agv_inverse_dynamics,
@@ -392,14 +393,43 @@ def solve_trajectory(
                        flags=_flags(config, ik, forces, motion, torques))
 
 
+@dataclass(frozen=True, eq=False)
+class ChainState:
+    """Snapshot of the streaming state of a :class:`ChainStepper` (:meth:`ChainStepper.state`).
+
+    Immutable: it shares no mutable data with the stepper and stays valid while the stepper
+    goes on; it may be restored any number of times.
+
+    Attributes
+    ----------
+    t_prev : float or None
+        Time of the last step [s]; None before the first step (or after a reset).
+    steer : agvpm_agv.SteerState
+        The AGV steer state (held headings, branches, previous steer rates).
+    """
+
+    t_prev: float | None
+    steer: SteerState
+
+
 class ChainStepper:
     """Streaming chain for the controller: one sample per :meth:`step`.
 
     Keeps the AGV steer state (held heading, its branch, the previous steer rate for eq 24)
-    between calls. Fed the samples of a trajectory one by one it returns what
-    :func:`solve_trajectory` returns for them, given the same ``initial_heading``
-    (``solve_trajectory`` without one looks ahead to each AGV's first motion, which a
-    stepper cannot; seed it with ``agvpm_agv.first_motion_heading`` to compare).
+    and the time of the last step between calls. Fed the samples of a trajectory one by one
+    it returns what :func:`solve_trajectory` returns for them, given the same
+    ``initial_heading`` (``solve_trajectory`` without one looks ahead to each AGV's first
+    motion, which a stepper cannot; seed it with ``agvpm_agv.first_motion_heading`` to
+    compare).
+
+    To try a sample and take it back (e.g. when a check of the result refuses it), take a
+    snapshot with :meth:`state` before :meth:`step` and :meth:`restore` it afterwards; both
+    cost well under a microsecond (nothing is copied)::
+
+        saved = stepper.state()
+        result = stepper.step(t, q, R, q_dot, omega, q_ddot, omega_dot)
+        if not acceptable(result):
+            stepper.restore(saved)  # as if the step had never been made
 
     Parameters
     ----------
@@ -424,6 +454,31 @@ class ChainStepper:
     def heading(self) -> FloatArray | None:
         """Current wheel headings (REP 103), shape (3,) [rad]; None before any heading."""
         return self._tracker.heading
+
+    def state(self) -> ChainState:
+        """Snapshot of the streaming state (steer history and last step time).
+
+        Returns
+        -------
+        ChainState
+            Immutable; :meth:`restore` puts this stepper (or another one with the same
+            config) back into exactly this state.
+        """
+        return ChainState(self._t_prev, self._tracker.state())
+
+    def restore(self, state: ChainState) -> None:
+        """Return to a state taken by :meth:`state`: the next :meth:`step` gives what it
+        would have given right after the snapshot.
+
+        Parameters
+        ----------
+        state : ChainState
+            A snapshot of this stepper, or of one with the same config.
+        """
+        if not isinstance(state, ChainState):
+            raise TypeError(f'expected a ChainState, got {type(state).__name__}')
+        self._tracker.restore(state.steer)
+        self._t_prev = state.t_prev
 
     def step(
         self,

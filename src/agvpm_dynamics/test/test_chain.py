@@ -52,6 +52,56 @@ def test_stepper_equals_trajectory(layout, with_jerk, trajectory_factory):
     assert np.abs(whole.torques.drive_torque).max() > 1e-3
 
 
+@pytest.mark.parametrize('with_jerk', [True, False])
+def test_stepper_state_and_restore(with_jerk, trajectory_factory):
+    """A restored snapshot continues exactly as if the steps after it had not been made."""
+    rng = np.random.default_rng(25)
+    traj = trajectory_factory(rng, n=120, rate_hz=200.0, with_jerk=with_jerk)
+    config = ChainConfig()
+
+    def sample(k, t_shift=0.0):
+        jerks = (traj.q_dddot[k], traj.omega_ddot[k]) if with_jerk else (None, None)
+        return (traj.t[k] + t_shift, traj.q[k], traj.R[k], traj.q_dot[k], traj.omega[k],
+                traj.q_ddot[k], traj.omega_dot[k], *jerks)
+
+    reference = ChainStepper(config, initial_heading=0.2)
+    expected = [_fields(reference.step(*sample(k))) for k in range(len(traj.t))]
+    stepper = ChainStepper(config, initial_heading=0.2)
+    for k in range(60):
+        stepper.step(*sample(k))
+    saved = stepper.state()
+    heading = stepper.heading
+    assert saved.t_prev == traj.t[59]
+    # trial steps that are taken back: other samples at later times
+    for k in range(100, 110):
+        stepper.step(*sample(k, t_shift=1.0))
+    assert not np.allclose(stepper.heading, heading)
+    stepper.restore(saved)
+    np.testing.assert_array_equal(stepper.heading, heading)
+    stepper.restore(saved)  # idempotent
+    for k in range(60, 90):
+        got = _fields(stepper.step(*sample(k)))
+        for name, value in got.items():
+            np.testing.assert_array_equal(value, expected[k][name], err_msg=f'{name} at {k}')
+    # The snapshot was not changed by the steps after it: restore it into a new stepper.
+    other = ChainStepper(config)
+    other.restore(saved)
+    got = _fields(other.step(*sample(60)))
+    for name, value in got.items():
+        np.testing.assert_array_equal(value, expected[60][name], err_msg=name)
+    # A snapshot before the first step forgets the time order; one after refuses going back.
+    fresh = ChainStepper(config, initial_heading=0.2)
+    empty = fresh.state()
+    assert empty.t_prev is None
+    fresh.step(*sample(5))
+    fresh.restore(empty)
+    fresh.step(*sample(0))
+    with pytest.raises(ValueError, match='increase'):
+        other.step(*sample(10))
+    with pytest.raises(TypeError):
+        other.restore(stepper)
+
+
 def test_stepper_reset_and_time_order(trajectory_factory):
     traj = trajectory_factory(np.random.default_rng(22), n=5)
     stepper = ChainStepper(ChainConfig(), initial_heading=0.3)
