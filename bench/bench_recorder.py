@@ -35,6 +35,7 @@ TOPICS = {
 def publisher(rate: float, duration: float, wait: float, depth: int, subscribers: int) -> int:
     """Publish the 11-message set at ``rate`` Hz on an absolute schedule; print JSON counts."""
     import rclpy
+    from rclpy.duration import Duration
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -58,14 +59,17 @@ def publisher(rate: float, duration: float, wait: float, depth: int, subscribers
     period = 1.0 / rate
     n_ticks = int(round(duration * rate))
     late = 0
+    max_lag = 0.0
     t0 = time.monotonic()
     clock = node.get_clock()
+    print('publishing', flush=True)
     for k in range(n_ticks):
         delay = t0 + k * period - time.monotonic()
         if delay > 0:
             time.sleep(delay)
         elif delay < -period:
             late += 1
+            max_lag = max(max_lag, -delay)
         stamp = clock.now().to_msg()
         for (pub, msg), topic in zip(pubs, TOPICS, strict=True):
             msg.header.stamp = stamp
@@ -74,14 +78,16 @@ def publisher(rate: float, duration: float, wait: float, depth: int, subscribers
             pub.publish(msg)
             sent[topic] += 1
     elapsed = time.monotonic() - t0
-    time.sleep(0.5)  # reliable delivery of the tail
+    # Reliable delivery of the tail: a subscriber that is behind has it once acknowledged.
+    acked = all(pub.wait_for_all_acked(Duration(seconds=10)) for pub, _ in pubs)
     node.destroy_node()
     rclpy.try_shutdown()
-    print(json.dumps({'sent': sent, 'elapsed': elapsed, 'late_ticks': late}), flush=True)
+    print(json.dumps({'sent': sent, 'elapsed': elapsed, 'late_ticks': late,
+                      'max_lag': max_lag, 'acked': acked}), flush=True)
     return 0
 
 
-def reference_subscriber() -> int:
+def reference_subscriber(depth: int) -> int:
     """Take every message of the 11 topics raw, write nothing; on SIGINT print, per topic, the
     publisher sequence numbers that never arrived."""
     import rclpy
@@ -96,7 +102,7 @@ def reference_subscriber() -> int:
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, lambda *_: stop.append(1))
     node = Node('agvpm_bench_reference')
-    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
     subs = [(topic, message_class(t), node.create_subscription(
         message_class(t), topic, lambda _m: None, qos, raw=True)) for topic, t in TOPICS.items()]
     ws = _rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0, node.context.handle)
@@ -137,6 +143,35 @@ def _read_bag(bag: pathlib.Path) -> tuple[dict[str, int], int, int, dict[str, li
     return counts, int(first) if counts else 0, last, missing
 
 
+def _runs(seqs: list[int]) -> list[str]:
+    """Sorted sequence numbers as runs, e.g. ``['5', '9-12']``."""
+    out: list[str] = []
+    start = prev = None
+    for s in [*seqs, None]:
+        if start is not None and (s is None or s != prev + 1):
+            out.append(f'{start}' if start == prev else f'{start}-{prev}')
+            start = None
+        if start is None:
+            start = s
+        prev = s
+    return out
+
+
+def _thread_cpu(pid: int) -> dict[str, float]:
+    """CPU time [s] of each thread of a process, summed by thread name (Linux /proc)."""
+    out: dict[str, float] = {}
+    tick = os.sysconf('SC_CLK_TCK')
+    for task in pathlib.Path(f'/proc/{pid}/task').glob('*'):
+        try:
+            stat = (task / 'stat').read_text()
+        except OSError:
+            continue
+        name = stat[stat.index('(') + 1:stat.rindex(')')]
+        fields = stat[stat.rindex(')') + 2:].split()
+        out[name] = out.get(name, 0.0) + (int(fields[11]) + int(fields[12])) / tick
+    return out
+
+
 def _load() -> str:
     try:
         return ' '.join(pathlib.Path('/proc/loadavg').read_text().split()[:3])
@@ -150,8 +185,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--rate', type=float, default=1000.0, help='ticks per second [Hz]')
     parser.add_argument('--depth', type=int, default=100,
                         help='history depth of the publishers (suite contract: 100)')
+    parser.add_argument('--queue-depth', type=int, default=None,
+                        help='history depth of the subscriptions of the recorder and the '
+                        'reference (default: the recorder\'s default; 5000 for the reference)')
     parser.add_argument('--reference', action='store_true',
                         help='also run a minimal reference subscriber')
+    parser.add_argument('--stall', type=float, default=0.0, metavar='S',
+                        help='stop the recorder process (SIGSTOP) for S seconds, all its '
+                        'threads, DDS ones too: a CPU stall in the worst case [s]')
+    parser.add_argument('--stall-at', type=float, default=5.0, metavar='T',
+                        help='start the stall T seconds into the publishing [s]')
+    parser.add_argument('--recorder-script', metavar='PY',
+                        help='run this recorder script instead of agvpm_bringup.tools.record '
+                        '(to compare versions)')
     parser.add_argument('--publisher', action='store_true', help=argparse.SUPPRESS)
     parser.add_argument('--reference-subscriber', action='store_true', help=argparse.SUPPRESS)
     parser.add_argument('--subscribers', type=int, default=1, help=argparse.SUPPRESS)
@@ -159,29 +205,43 @@ def main(argv: list[str] | None = None) -> int:
     if args.publisher:
         return publisher(args.rate, args.duration, 30.0, args.depth, args.subscribers)
     if args.reference_subscriber:
-        return reference_subscriber()
+        return reference_subscriber(args.queue_depth)
 
     env = dict(os.environ)
     env.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    depth_args = [] if args.queue_depth is None else ['--queue-depth', str(args.queue_depth)]
     load_before = _load()
     with tempfile.TemporaryDirectory(prefix='agvpm_bench_') as tmp:
         bag = pathlib.Path(tmp) / 'bench'
         rec_log = open(pathlib.Path(tmp) / 'recorder.log', 'w+')  # noqa: SIM115
-        rec = subprocess.Popen([sys.executable, '-m', 'agvpm_bringup.tools.record', '-o',
-                                str(bag), *TOPICS], env=env, stdout=rec_log,
-                               stderr=subprocess.STDOUT, start_new_session=True)
+        recorder = ([args.recorder_script] if args.recorder_script
+                    else ['-m', 'agvpm_bringup.tools.record'])
+        rec = subprocess.Popen([sys.executable, *recorder, '-o', str(bag), *depth_args, *TOPICS],
+                               env=env, stdout=rec_log, stderr=subprocess.STDOUT,
+                               start_new_session=True)
         ref = None
         if args.reference:
-            ref = subprocess.Popen([sys.executable, __file__, '--reference-subscriber'],
+            ref = subprocess.Popen([sys.executable, __file__, '--reference-subscriber',
+                                    '--queue-depth', str(args.queue_depth or 5000)],
                                    env=env, stdout=subprocess.PIPE, text=True,
                                    start_new_session=True)
-        pub = subprocess.run([sys.executable, __file__, '--publisher', '--rate', str(args.rate),
-                              '--duration', str(args.duration), '--depth', str(args.depth),
-                              '--subscribers', '2' if ref else '1'],
-                             env=env, capture_output=True, text=True,
-                             timeout=args.duration + 90)
+        pub = subprocess.Popen([sys.executable, __file__, '--publisher', '--rate',
+                                str(args.rate), '--duration', str(args.duration), '--depth',
+                                str(args.depth), '--subscribers', '2' if ref else '1'],
+                               env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True)
+        assert pub.stdout is not None
+        first_line = pub.stdout.readline()
+        started = first_line.strip() == 'publishing'
+        if started and args.stall > 0:
+            time.sleep(args.stall_at)
+            os.killpg(rec.pid, signal.SIGSTOP)
+            time.sleep(args.stall)
+            os.killpg(rec.pid, signal.SIGCONT)
+        pub_out, pub_err = pub.communicate(timeout=args.duration + 90)
         time.sleep(1.0)
+        threads = _thread_cpu(rec.pid)
         os.killpg(rec.pid, signal.SIGINT)
         _, status, usage = os.wait4(rec.pid, 0)
         rec_rc = os.waitstatus_to_exitcode(status)
@@ -192,10 +252,11 @@ def main(argv: list[str] | None = None) -> int:
             ref_missing = json.loads(out.strip().splitlines()[-1])
         rec_log.seek(0)
         rec_text = rec_log.read()
-        if pub.returncode != 0 or not pub.stdout.strip():
-            print('publisher failed:\n' + pub.stderr, file=sys.stderr)
+        if pub.returncode != 0 or not started or not pub_out.strip():
+            print(f'publisher failed (exit {pub.returncode}):\n{first_line}{pub_out}{pub_err}',
+                  file=sys.stderr)
             return 2
-        report = json.loads(pub.stdout.strip().splitlines()[-1])
+        report = json.loads(pub_out.strip().splitlines()[-1])
         counts, first, last, missing = _read_bag(bag)
         size = sum(p.stat().st_size for p in bag.glob('*.mcap'))
     sent = report['sent']
@@ -206,22 +267,29 @@ def main(argv: list[str] | None = None) -> int:
     print(f'load average before/after: {load_before} / {_load()} ({os.cpu_count()} CPUs)')
     print(f'publisher: {total_sent} messages in {report["elapsed"]:.2f} s '
           f'({total_sent / report["elapsed"]:.0f}/s), ticks more than a period late: '
-          f'{report["late_ticks"]}')
+          f'{report["late_ticks"]}, longest lag {report["max_lag"] * 1e3:.0f} ms, all '
+          f'acknowledged at the end: {report["acked"]}')
     print(f'recorder:  {total_rec} messages written over {span:.2f} s '
           f'({total_rec / span if span else 0:.0f}/s), file {size / 1e6:.2f} MB, '
-          f'CPU {cpu:.2f} s ({100 * cpu / max(span, 1e-9):.0f}% of one core over the run), '
+          f'CPU {cpu:.2f} s ({100 * cpu / max(span, 1e-9):.0f}% of one core over the run, '
+          f'{1e6 * cpu / max(total_rec, 1):.1f} us per message), '
           f'exit {rec_rc}')
+    print('recorder threads (CPU s): ' + ', '.join(
+        f'{name} {t:.2f}' for name, t in sorted(threads.items(), key=lambda kv: -kv[1])))
     print(f'drops:     {total_sent - total_rec} '
           + ('(none)' if not any(drops.values()) else json.dumps(
               {t: n for t, n in drops.items() if n})))
-    gaps = {t: m[:8] for t, m in missing.items() if m}
+    gaps = {t: _runs(m)[:6] for t, m in missing.items() if m}
     if gaps:
-        print(f'  missing sequence numbers (first 8): {json.dumps(gaps)}')
+        print(f'  missing sequence numbers (first 6 runs): {json.dumps(gaps)}')
     if ref_missing is not None:
         ref_lost = sum(len(m or []) for m in ref_missing.values())
         both = sum(len(set(m or []) & set(missing.get(t, []))) for t, m in ref_missing.items())
         print(f'reference subscriber: {ref_lost} missing; {both} of the recorder\'s '
               'drops were missed by the reference too (lost before either process)')
+        ref_gaps = {t: _runs(m)[:6] for t, m in ref_missing.items() if m}
+        if ref_gaps:
+            print(f'  reference missing (first 6 runs): {json.dumps(ref_gaps)}')
     if rec_rc != 0:
         print(rec_text, file=sys.stderr)
     return 0 if total_sent == total_rec and rec_rc == 0 else 1
