@@ -1,13 +1,22 @@
 """``agvpm record``: record topics to a rosbag2 bag (MCAP storage), like ``ros2 bag record``.
 
-Usage: ``agvpm record [-o DIR] [--all | TOPIC ...] [--split-size MB] [--split-duration S]``.
-Without topics it records every topic of the suite contract that appears in the graph; with
-``--all`` every (non-hidden) topic. Types and offered QoS come from the graph, which is polled
-every 0.5 s for topics that appear later. The bag is ``DIR/<name of DIR>_<i>.mcap`` plus
-``DIR/metadata.yaml`` (default ``DIR``: ``runs/<UTC time>/bag``); see
-:mod:`agvpm_bringup.tools.bagio` for the format. Ctrl-C or SIGTERM finishes the bag; after a
-SIGKILL or a power loss at most the last 0.5 s are lost, and ``agvpm bag recover DIR`` makes
-the file complete again.
+Usage: ``agvpm record [-o DIR] [--all | TOPIC ...] [--split-size MB] [--split-duration S]
+[--queue-depth N]``. Without topics it records every topic of the suite contract that appears
+in the graph; with ``--all`` every (non-hidden) topic. Types and offered QoS come from the
+graph, which is polled every 0.5 s for topics that appear later. The bag is
+``DIR/<name of DIR>_<i>.mcap`` plus ``DIR/metadata.yaml`` (default ``DIR``:
+``runs/<UTC time>/bag``); see :mod:`agvpm_bringup.tools.bagio` for the format.
+
+Each subscription matches the offers (reliable if every publisher is, transient-local if every
+one is) with a keep-last history of ``--queue-depth`` messages (default 5000, 5 s of a 1 kHz
+topic), so that a recorder starved of CPU falls behind instead of losing messages. What it
+cannot help is a publisher whose own history is shallower than a stall of the whole recorder
+process (DDS threads included) is long: a reliable keep-last writer drops what the reader has
+not acknowledged once it is ``depth`` messages behind.
+
+Ctrl-C or SIGTERM writes what is still queued (for at most 5 s; a second signal cuts it short)
+and finishes the bag; after a SIGKILL or a power loss at most the last 0.5 s of what had been
+taken are lost, and ``agvpm bag recover DIR`` makes the file complete again.
 
 Times: log time = receive time (the DDS reception timestamp, system clock); publish time =
 ``header.stamp`` for types whose first field is a ``std_msgs/Header`` with a non-zero stamp
@@ -51,7 +60,16 @@ SUITE_TOPICS = (
 )
 DISCOVERY_PERIOD = 0.5  # s
 WAIT_TIMEOUT_NS = 100_000_000  # longest wait for messages before chunk and signal checks
-SUBSCRIPTION_DEPTH = 1000  # reader-side history: absorbs ~1 s of a 1 kHz topic during a stall
+# Reader-side history per topic [messages]: 5 s of a 1 kHz topic. What a starved recorder has
+# not taken yet waits here, acknowledged to the publisher; a shallower history drops the oldest
+# of a backlog once the recorder falls that far behind. 5000 is also the most Fast DDS keeps
+# whatever the depth (its default resource limit max_samples; beyond it the reader refuses
+# samples, which a keep-last publisher then drops once they leave its own history).
+SUBSCRIPTION_DEPTH = 5000
+PASS_PERIOD = 0.005  # s, shortest time between passes: messages are taken in batches
+TICK_EVERY = 512  # messages written between chunk-age checks within one pass
+FINISH_TIMEOUT = 5.0  # s, longest time spent writing the queued messages after a stop
+FINISH_IDLE_NS = 50_000_000  # a stop's final drain ends after this long without a message
 
 
 def profile_dict(p: QoSProfile) -> dict[str, Any]:
@@ -65,14 +83,14 @@ def profile_dict(p: QoSProfile) -> dict[str, Any]:
         avoid_ros_namespace_conventions=p.avoid_ros_namespace_conventions)
 
 
-def request_qos(offers: list[QoSProfile]) -> QoSProfile:
+def request_qos(offers: list[QoSProfile], depth: int = SUBSCRIPTION_DEPTH) -> QoSProfile:
     """The subscription QoS that matches every offer (rosbag2's ``adapt_request_to_offers``):
     reliable only if all publishers are, transient-local only if all are; keep-last, deep."""
     reliable = bool(offers) and all(p.reliability == ReliabilityPolicy.RELIABLE for p in offers)
     latched = bool(offers) and all(
         p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offers)
     return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=SUBSCRIPTION_DEPTH,
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
@@ -89,12 +107,16 @@ class _Recorded:
 class Recorder:
     """Subscribes (raw) to the selected topics as they appear and writes what arrives.
 
-    The messages are taken straight from the subscriptions' wait set, every ready subscription
-    drained in one pass, instead of through an rclpy executor: the executor's per-message
-    dispatch (a Python task and callback per message) cost about twice the CPU of this loop in
-    a 1 kHz x 11 topic trial, and that margin is what keeps a two-core machine from dropping
-    messages. It is the mechanism of ``rclpy.wait_for_message`` (``_rclpy.WaitSet``,
-    ``take_message``).
+    The messages are taken straight from the subscriptions (``take_message`` in a loop until
+    each is empty, the mechanism of ``rclpy.wait_for_message``) instead of through an rclpy
+    executor, whose per-message dispatch (a Python task and callback per message) cost about
+    twice the CPU of this loop in a 1 kHz x 11 topic trial. A pass takes everything queued,
+    sorts it by receive time and writes it; the wait set is used only when a pass found
+    nothing, and the main loop leaves at least ``PASS_PERIOD`` between busy passes, so the
+    fixed cost of a pass is shared by tens of messages. The DDS threads receive and
+    acknowledge meanwhile into the deep subscription histories (``SUBSCRIPTION_DEPTH``),
+    which is what carries the recorder through a CPU stall: only a stall of the whole process,
+    DDS threads included, longer than the publisher's own history loses messages.
 
     Parameters
     ----------
@@ -104,15 +126,20 @@ class Recorder:
         Open bag.
     topics : list of str or None
         Topic names to record; None: every non-hidden topic.
+    depth : int
+        History depth of each subscription [messages].
     """
 
-    def __init__(self, node: Node, writer: BagWriter, topics: list[str] | None) -> None:
+    def __init__(self, node: Node, writer: BagWriter, topics: list[str] | None,
+                 depth: int = SUBSCRIPTION_DEPTH) -> None:
         self.node = node
+        self.depth = depth
         self.writer = writer
         self.wanted = None if topics is None else set(topics)
         self.recorded: list[_Recorded] = []
         self.skipped: set[str] = set()
         self._wait_set: Any = None
+        self._takers: list[tuple[Any, Any, int, bool]] = []
         self._header = struct.Struct('<iI')
         self._header_be = struct.Struct('>iI')
 
@@ -147,8 +174,8 @@ class Recorder:
         type_hash = next((str(p.topic_type_hash) for p in publishers
                           if p.topic_type == type_name and str(p.topic_type_hash)), '')
         try:
-            sub = self.node.create_subscription(cls, name, _ignore, request_qos(offers),
-                                                raw=True)
+            sub = self.node.create_subscription(
+                cls, name, _ignore, request_qos(offers, self.depth), raw=True)
         except Exception as exc:  # noqa: BLE001  (rclpy raises several kinds here)
             log.error(f'not recording {name}: cannot subscribe ({exc})')
             self.skipped.add(name)
@@ -162,43 +189,68 @@ class Recorder:
         self._wait_set = None
         log.info(f'recording {name} [{type_name}]')
 
-    def _publish_time(self, rec: _Recorded, data: bytes, info: dict[str, Any], now: int) -> int:
-        if rec.has_header and len(data) >= 12:
-            sec, nsec = (self._header if data[1] == 1 else self._header_be).unpack_from(data, 4)
-            if sec > 0 or (sec == 0 and nsec > 0):
-                return sec * 1_000_000_000 + nsec
-        return int(info.get('source_timestamp') or now)
+    def _take_all(self, now: int) -> list[tuple[int, int, bytes, int, int]]:
+        """Everything the subscriptions hold, as ``(log time, topic id, data, publish time,
+        sequence)`` sorted by log time."""
+        batch: list[tuple[int, int, bytes, int, int]] = []
+        append = batch.append
+        header, header_be = self._header.unpack_from, self._header_be.unpack_from
+        for take, cls, topic_id, has_header in self._takers:
+            while (taken := take(cls, True)) is not None:
+                data, info = taken
+                log_time = info['received_timestamp'] or now
+                stamp = 0
+                if has_header and len(data) >= 12:
+                    sec, nsec = (header if data[1] == 1 else header_be)(data, 4)
+                    if sec >= 0:
+                        stamp = sec * 1_000_000_000 + nsec
+                append((log_time, topic_id, data, stamp or info['source_timestamp'] or log_time,
+                        info['publication_sequence_number']))
+        batch.sort(key=_first)
+        return batch
 
     def drain(self, timeout_ns: int = WAIT_TIMEOUT_NS) -> int:
-        """Wait up to ``timeout_ns`` for messages, write all that are there; returns how many."""
+        """Write every message the subscriptions hold; when there is none, wait up to
+        ``timeout_ns`` for one first. Returns how many were written."""
         if not self.recorded:
             time.sleep(timeout_ns * 1e-9)
             return 0
         if self._wait_set is None:
             self._wait_set = _rclpy.WaitSet(len(self.recorded), 0, 0, 0, 0, 0,
                                             self.node.context.handle)
-        ws = self._wait_set
-        ws.clear_entities()
-        for rec in self.recorded:
-            ws.add_subscription(rec.subscription.handle)
-        ws.wait(timeout_ns)
-        ready = set(ws.get_ready_entities('subscription'))
-        batch = []
-        for rec in self.recorded:
-            handle = rec.subscription.handle
-            if handle.pointer not in ready:
-                continue
-            while (taken := handle.take_message(rec.cls, True)) is not None:
-                data, info = taken
-                now = time.time_ns()
-                log_time = int(info.get('received_timestamp') or now)
-                batch.append((log_time, rec, data, info, now))
-        batch.sort(key=lambda item: item[0])
-        write = self.writer.write
-        for log_time, rec, data, info, now in batch:
-            write(rec.topic_id, log_time, self._publish_time(rec, data, info, now), data,
-                  int(info.get('publication_sequence_number') or 0))
+            self._takers = [(r.subscription.handle.take_message, r.cls, r.topic_id,
+                             r.has_header) for r in self.recorded]
+        batch = self._take_all(time.time_ns())
+        if not batch and timeout_ns > 0:
+            ws = self._wait_set
+            ws.clear_entities()
+            for rec in self.recorded:
+                ws.add_subscription(rec.subscription.handle)
+            ws.wait(timeout_ns)
+            batch = self._take_all(time.time_ns())
+        write, tick = self.writer.write, self.writer.tick
+        for i, (log_time, topic_id, data, publish_time, sequence) in enumerate(batch, 1):
+            write(topic_id, log_time, publish_time, data, sequence)
+            if not i % TICK_EVERY:
+                tick()  # a backlog after a stall takes a while: chunks still close in time
         return len(batch)
+
+    def finish(self, timeout: float = FINISH_TIMEOUT) -> int:
+        """Write what is still queued (the backlog of a stall, the last messages before a
+        stop), waiting for more while it keeps coming, at most ``timeout`` [s]."""
+        deadline = time.monotonic() + timeout
+        total = 0
+        while time.monotonic() < deadline:
+            n = self.drain(FINISH_IDLE_NS)
+            self.writer.tick()
+            total += n
+            if not n:
+                break
+        return total
+
+
+def _first(item: tuple[int, int, bytes, int, int]) -> int:
+    return item[0]
 
 
 def _ignore(_msg: object) -> None:
@@ -227,6 +279,8 @@ def main(argv: list[str] | None = None) -> int:
                         help='start a new file after this many seconds (0: never)')
     parser.add_argument('--chunk-interval', type=float, default=0.5,
                         help='close a chunk (and fsync) at least this often [s]')
+    parser.add_argument('--queue-depth', type=int, default=SUBSCRIPTION_DEPTH,
+                        help='history depth of each subscription [messages]')
     args = parser.parse_args(argv)
     if args.all and args.topics:
         parser.error('give topics or --all, not both')
@@ -255,17 +309,22 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     node = Node('agvpm_recorder')
-    recorder = Recorder(node, writer, topics)
+    recorder = Recorder(node, writer, topics, args.queue_depth)
     print(f'agvpm record: writing {output}', file=sys.stderr, flush=True)
     status = 0
     try:
         next_discovery = 0.0
         while not stop['signal'] and rclpy.ok():
-            if time.monotonic() >= next_discovery:
+            started = time.monotonic()
+            if started >= next_discovery:
                 recorder.discover()
                 next_discovery = time.monotonic() + DISCOVERY_PERIOD
-            recorder.drain()
+            if recorder.drain():
+                # Busy: let messages gather for a few ms, so that the cost of a pass is
+                # shared by many (the subscriptions' histories hold them meanwhile).
+                time.sleep(max(0.0, started + PASS_PERIOD - time.monotonic()))
             writer.tick()
+        recorder.finish()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (OSError, BagError) as exc:
