@@ -1,7 +1,15 @@
 """A recorder stopped dead (SIGSTOP: every thread, DDS ones too, the worst CPU stall there is)
-for 2.5 s in the middle of a 1 kHz stream, then stopped with SIGINT as soon as the publisher is
-done, records every message in order: the backlog waits in its subscription history (deeper
-than the stall) and is written after the stall and before the bag is finished.
+in the middle of a 1 kHz stream records every message in order: for 2.5 s, then stopped with
+SIGINT as soon as the publisher is done; and when the SIGINT comes while it is still stopped,
+so that the whole stall's backlog is still to be received and written when it wakes up to the
+stop (a recorder that finished the bag at once would lose all of it, and one that stopped
+waiting after a short quiet spell would too: the repairs come after the publisher's next
+heartbeat, up to 3 s later).
+
+The first case passes with a 1000-deep subscription history too (the repairs come in rounds
+of 256 messages, which the recorder keeps up with); what the depth is for shows in
+``bench/bench_recorder.py`` under load, where a starved recorder's DDS threads keep receiving
+while its Python thread falls behind.
 
 The publisher keeps every message in its own history until acknowledged (depth above the
 message count), so nothing can be lost upstream of the recorder; what the test checks is the
@@ -68,8 +76,19 @@ rclpy.try_shutdown()
 '''
 
 
-def test_a_stalled_recorder_catches_up_and_loses_nothing(procs: Procs,
-                                                         tmp_path: pathlib.Path) -> None:
+def _recorded_xs(path: pathlib.Path) -> list[float]:
+    store = typestore()
+    xs = []
+    with open(path, 'rb') as f:
+        for _schema, _channel, message in make_reader(f).iter_messages(log_time_order=False):
+            xs.append(store.deserialize_cdr(bytes(message.data),
+                                            'agvpm_msgs/msg/PlatformCommand').pose.position.x)
+    return xs
+
+
+@pytest.mark.parametrize('stop_while_stalled', [False, True], ids=['stop-after', 'stop-during'])
+def test_a_stalled_recorder_catches_up_and_loses_nothing(
+        procs: Procs, tmp_path: pathlib.Path, stop_while_stalled: bool) -> None:
     bag = tmp_path / 'stalled'
     log = open(tmp_path / 'recorder.log', 'w')  # noqa: SIM115  (kept open for the process)
     rec = procs.start([sys.executable, '-m', 'agvpm_bringup.tools.record', '-o', str(bag),
@@ -81,20 +100,23 @@ def test_a_stalled_recorder_catches_up_and_loses_nothing(procs: Procs,
     time.sleep(0.5)
     os.killpg(rec.pid, signal.SIGSTOP)
     try:
-        time.sleep(STALL)
+        if stop_while_stalled:
+            time.sleep(COUNT / RATE)  # the rest of the stream
+            os.killpg(rec.pid, signal.SIGINT)  # delivered on SIGCONT
+        else:
+            time.sleep(STALL)
     finally:
         os.killpg(rec.pid, signal.SIGCONT)
     out, _ = pub.communicate(timeout=90)
     report = json.loads(out.strip().splitlines()[-1])
-    assert stop(rec) == 0, (tmp_path / 'recorder.log').read_text()
+    if stop_while_stalled:
+        assert rec.wait(timeout=30) == 0, (tmp_path / 'recorder.log').read_text()
+    else:
+        assert stop(rec) == 0, (tmp_path / 'recorder.log').read_text()
 
-    store = typestore()
-    xs = []
-    with open(bag / 'stalled_0.mcap', 'rb') as f:
-        for _schema, _channel, message in make_reader(f).iter_messages(log_time_order=False):
-            xs.append(store.deserialize_cdr(bytes(message.data),
-                                            'agvpm_msgs/msg/PlatformCommand').pose.position.x)
+    xs = _recorded_xs(bag / 'stalled_0.mcap')
     missing = sorted(set(range(COUNT)) - {int(x) for x in xs})
-    print(f'\nstall {STALL} s at {RATE:.0f} Hz: {len(xs)} of {COUNT} recorded, '
+    stall = 'until the stop' if stop_while_stalled else f'{STALL} s'
+    print(f'\nstall {stall} at {RATE:.0f} Hz: {len(xs)} of {COUNT} recorded, '
           f'{len(missing)} missing (first {missing[:5]}), publisher acked: {report["acked"]}')
     assert xs == [float(i) for i in range(COUNT)]

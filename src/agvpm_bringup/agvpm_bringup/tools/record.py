@@ -14,9 +14,10 @@ cannot help is a publisher whose own history is shallower than a stall of the wh
 process (DDS threads included) is long: a reliable keep-last writer drops what the reader has
 not acknowledged once it is ``depth`` messages behind.
 
-Ctrl-C or SIGTERM writes what is still queued (for at most 5 s; a second signal cuts it short)
-and finishes the bag; after a SIGKILL or a power loss at most the last 0.5 s of what had been
-taken are lost, and ``agvpm bag recover DIR`` makes the file complete again.
+Ctrl-C or SIGTERM writes what is still queued and finishes the bag, within 10 s (a second
+signal cuts it short; shortly after a stall it waits 3.5 s for the publishers' repairs). After
+a SIGKILL or a power loss at most the last 0.5 s of what had been taken are lost, and
+``agvpm bag recover DIR`` makes the file complete again.
 
 Times: log time = receive time (the DDS reception timestamp, system clock); publish time =
 ``header.stamp`` for types whose first field is a ``std_msgs/Header`` with a non-zero stamp
@@ -29,10 +30,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import datetime
+import math
 import pathlib
 import signal
 import struct
 import sys
+import threading
 import time
 from types import FrameType
 from typing import Any
@@ -68,8 +71,14 @@ WAIT_TIMEOUT_NS = 100_000_000  # longest wait for messages before chunk and sign
 SUBSCRIPTION_DEPTH = 5000
 PASS_PERIOD = 0.005  # s, shortest time between passes: messages are taken in batches
 TICK_EVERY = 512  # messages written between chunk-age checks within one pass
-FINISH_TIMEOUT = 5.0  # s, longest time spent writing the queued messages after a stop
-FINISH_IDLE_NS = 50_000_000  # a stop's final drain ends after this long without a message
+FINISH_TIMEOUT = 10.0  # s, longest time spent writing the queued messages after a stop
+FINISH_IDLE_NS = 50_000_000  # a stop's final drain ends after this long without a message...
+# ... or, within REPAIR_WINDOW [s] of a stall (the process did not run for STALL_GAP [s]), this
+# long: what a reliable publisher sent while the recorder did not run comes again only after
+# its next heartbeat (Fast DDS: every 3 s) once the publisher has gone quiet.
+REPAIR_IDLE_NS = 3_500_000_000
+REPAIR_WINDOW = 10.0
+STALL_GAP = 0.25
 
 
 def profile_dict(p: QoSProfile) -> dict[str, Any]:
@@ -140,6 +149,7 @@ class Recorder:
         self.skipped: set[str] = set()
         self._wait_set: Any = None
         self._takers: list[tuple[Any, Any, int, bool]] = []
+        self.stall_watch: StallWatch | None = None
         self._header = struct.Struct('<iI')
         self._header_be = struct.Struct('>iI')
 
@@ -237,16 +247,48 @@ class Recorder:
 
     def finish(self, timeout: float = FINISH_TIMEOUT) -> int:
         """Write what is still queued (the backlog of a stall, the last messages before a
-        stop), waiting for more while it keeps coming, at most ``timeout`` [s]."""
-        deadline = time.monotonic() + timeout
+        stop), waiting for more while it keeps coming (and, shortly after a stall, for the
+        publishers' repairs), at most ``timeout`` [s]."""
+        start = time.monotonic()
+        deadline = start + timeout
+        stalled = self.stall_watch is not None and \
+            start - self.stall_watch.last_stall < REPAIR_WINDOW
+        idle_ns = REPAIR_IDLE_NS if stalled else FINISH_IDLE_NS
         total = 0
         while time.monotonic() < deadline:
-            n = self.drain(FINISH_IDLE_NS)
+            n = self.drain(idle_ns)
             self.writer.tick()
             total += n
             if not n:
                 break
         return total
+
+
+class StallWatch:
+    """A helper thread that notices when the process did not run: it sleeps ``period`` [s] at
+    a time, and a wake-up more than ``gap`` [s] late is a stall (``last_stall``, monotonic
+    [s]). It holds the GIL only for a moment, so a long pass of the main thread does not count
+    as a stall, while a starved or stopped process does."""
+
+    def __init__(self, period: float = 0.05, gap: float = STALL_GAP) -> None:
+        self.period = period
+        self.gap = gap
+        self.last_stall = -math.inf
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name='record-stall', daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        before = time.monotonic()
+        while not self._stop.wait(self.period):
+            now = time.monotonic()
+            if now - before > self.period + self.gap:
+                self.last_stall = now
+            before = now
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=1.0)
 
 
 def _first(item: tuple[int, int, bytes, int, int]) -> int:
@@ -310,6 +352,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     node = Node('agvpm_recorder')
     recorder = Recorder(node, writer, topics, args.queue_depth)
+    recorder.stall_watch = StallWatch()
     print(f'agvpm record: writing {output}', file=sys.stderr, flush=True)
     status = 0
     try:
@@ -336,6 +379,7 @@ def main(argv: list[str] | None = None) -> int:
         except (OSError, BagError) as exc:
             print(f'agvpm record: could not finish {output}: {exc}', file=sys.stderr)
             status = 1
+        recorder.stall_watch.stop()
         node.destroy_node()
         rclpy.try_shutdown()
     print(f'agvpm record: {writer.message_count} messages on {len(recorder.recorded)} topics '
