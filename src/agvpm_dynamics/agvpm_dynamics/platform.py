@@ -244,6 +244,9 @@ def _wrench_core(mass: float, gravity: Vec, inertia: tuple[float, ...], R: tuple
     return force, moment
 
 
+_LEG_TRIPLES = ((0, 1, 2), (1, 2, 0), (2, 0, 1))
+
+
 def _legs_core(s: list[Vec], y: list[Vec], force: Vec, moment: Vec, l2: float,
                recip: Callable[[Any], Any], sqrt: Callable[[Any], Any]
                ) -> tuple[list[Vec], Any]:
@@ -251,46 +254,64 @@ def _legs_core(s: list[Vec], y: list[Vec], force: Vec, moment: Vec, l2: float,
 
     ``s``: levers (3 legs), ``y``: force-plane normals ``y_leg``; ``force``, ``moment``: the
     wrench the legs must apply about the mass centre; ``l2``: squared length scale.
+    Written out on components (no helper calls): it is the bulk of one sample's cost.
     """
+    fx, fy, fz = force
+    hx, hy, hz = moment
     # n . f_i is the moment of f_i about the edge line s_j s_k (the same normal for every i).
-    n = _cross(_sub(s[1], s[0]), _sub(s[2], s[0]))
-    h = [_dot(y[i], s[i]) for i in range(3)]
+    s0x, s0y, s0z = s[0]
+    e1x, e1y, e1z = s[1][0] - s0x, s[1][1] - s0y, s[1][2] - s0z
+    e2x, e2y, e2z = s[2][0] - s0x, s[2][1] - s0y, s[2][2] - s0z
+    nx = e1y * e2z - e1z * e2y
+    ny = e1z * e2x - e1x * e2z
+    nz = e1x * e2y - e1y * e2x
+    h = [yi[0] * si[0] + yi[1] * si[1] + yi[2] * si[2] for yi, si in zip(y, s)]
     forces: list[Vec] = []
     cols = 0.0
     inv_rows = 0.0
-    for i in range(3):
-        j, k = (i + 1) % 3, (i + 2) % 3
+    for i, j, k in _LEG_TRIPLES:
+        six, siy, siz = s[i]
+        sjx, sjy, sjz = s[j]
+        skx, sky, skz = s[k]
+        yix, yiy, yiz = y[i]
+        yjx, yjy, yjz = y[j]
+        ykx, yky, ykz = y[k]
+        hj, hk = h[j], h[k]
         # Edge line E_i through s_j, s_k: Pluecker direction u_e and moment m_e. The moment
         # of the wrench about a line (u, m) is u . H + m . F.
-        u_e = _sub(s[k], s[j])
-        m_e = _cross(s[j], s[k])
-        g = _dot(u_e, moment) + _dot(m_e, force)
+        uex, uey, uez = skx - sjx, sky - sjy, skz - sjz
+        mex = sjy * skz - sjz * sky
+        mey = sjz * skx - sjx * skz
+        mez = sjx * sky - sjy * skx
+        g = uex * hx + uey * hy + uez * hz + (mex * fx + mey * fy + mez * fz)
         # Line M_i where the force planes y_j . (p - s_j) = 0 and y_k . (p - s_k) = 0 meet:
         # direction y_j x y_k, moment h_k y_j - h_j y_k.
-        yj, yk = y[j], y[k]
-        u_m = _cross(yj, yk)
-        m_m = (h[k] * yj[0] - h[j] * yk[0], h[k] * yj[1] - h[j] * yk[1],
-               h[k] * yj[2] - h[j] * yk[2])
-        kk = _dot(u_m, moment) + _dot(m_m, force)
-        # The moment of a force f through s_i about M_i is v . f.
-        us = _cross(u_m, s[i])
-        v = (us[0] + m_m[0], us[1] + m_m[1], us[2] + m_m[2])
+        umx = yjy * ykz - yjz * yky
+        umy = yjz * ykx - yjx * ykz
+        umz = yjx * yky - yjy * ykx
+        mmx, mmy, mmz = hk * yjx - hj * ykx, hk * yjy - hj * yky, hk * yjz - hj * ykz
+        kk = umx * hx + umy * hy + umz * hz + (mmx * fx + mmy * fy + mmz * fz)
+        # The moment of a force f through s_i about M_i is v . f, v = u_m x s_i + m_m.
+        vx = umy * siz - umz * siy + mmx
+        vy = umz * six - umx * siz + mmy
+        vz = umx * siy - umy * six + mmz
         # n . f = g, v . f = kk, y . f = 0 (eq 26)  ->  f = (g v x y + kk y x n) / det.
-        vy = _cross(v, y[i])
-        yn = _cross(y[i], n)
-        inv_det = recip(_dot(n, vy))
+        wx, wy, wz = vy * yiz - vz * yiy, vz * yix - vx * yiz, vx * yiy - vy * yix    # v x y
+        tx, ty, tz = yiy * nz - yiz * ny, yiz * nx - yix * nz, yix * ny - yiy * nx    # y x n
+        inv_det = recip(nx * wx + ny * wy + nz * wz)
         a, b = g * inv_det, kk * inv_det
-        forces.append((a * vy[0] + b * yn[0], a * vy[1] + b * yn[1], a * vy[2] + b * yn[2]))
+        forces.append((a * wx + b * tx, a * wy + b * ty, a * wz + b * tz))
         # Frobenius norms of J_n and J_n^-1 (moments divided by L): the rows of J_n^-1 for
         # leg i are (v x y) E + (y x n) M over det, with E = (m_e, L u_e), M = (m_m, L u_m)
         # acting on (F, H / L); the columns [b; s x b / L] for an orthonormal basis b of the
         # force plane sum to 2 + (|s|^2 + (s . y)^2) / L^2.
-        ee = _dot(m_e, m_e) + l2 * _dot(u_e, u_e)
-        mm = _dot(m_m, m_m) + l2 * _dot(u_m, u_m)
-        em = _dot(m_e, m_m) + l2 * _dot(u_e, u_m)
-        inv_rows = inv_rows + (_dot(vy, vy) * ee + 2.0 * _dot(vy, yn) * em
-                               + _dot(yn, yn) * mm) * (inv_det * inv_det)
-        cols = cols + 2.0 + (_dot(s[i], s[i]) + h[i] * h[i]) / l2
+        ee = mex * mex + mey * mey + mez * mez + l2 * (uex * uex + uey * uey + uez * uez)
+        mm = mmx * mmx + mmy * mmy + mmz * mmz + l2 * (umx * umx + umy * umy + umz * umz)
+        em = mex * mmx + mey * mmy + mez * mmz + l2 * (uex * umx + uey * umy + uez * umz)
+        inv_rows = inv_rows + ((wx * wx + wy * wy + wz * wz) * ee
+                               + 2.0 * (wx * tx + wy * ty + wz * tz) * em
+                               + (tx * tx + ty * ty + tz * tz) * mm) * (inv_det * inv_det)
+        cols = cols + 2.0 + (six * six + siy * siy + siz * siz + h[i] * h[i]) / l2
     return forces, sqrt(cols * inv_rows)
 
 

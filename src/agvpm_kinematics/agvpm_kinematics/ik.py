@@ -40,10 +40,17 @@ unknown is the newest leg-angle derivative, multiplying ``(x_i x r_i)_z = l s``:
   ball_top ``K = q_ddot + omega_dot x p + omega x (omega x p) + gamma_dot^2 r`` and for
   ball_bottom ``K = q_ddot + omega_dot x e + omega x (omega x e)
   - 2 gamma_dot (omega . r) x + gamma_dot (2 omega . x + gamma_dot) r`` with ``e = b - q``;
-* jerk: ``r_dddot = j_leg x r + 2 alpha_leg x r_dot + omega_leg x r_ddot`` with
-  ``alpha_leg = alpha_f + gamma_ddot x + gamma_dot x_dot``, ``j_leg = j_f + gamma_dddot x
-  + 2 gamma_ddot x_dot + gamma_dot x_ddot``, ``x_dot = omega_f x x``, and
-  ``b_dddot = q_dddot + omega_ddot x p + 2 omega_dot x p_dot + omega x p_ddot - r_dddot``.
+* jerk: with ``E`` the vector from ``q`` to the point whose jerk is wanted (``p`` for
+  ball_top, ``e = b - q`` for ball_bottom), fixed in the platform but for the leg turning in
+  its plane, and the relative derivatives of ``r`` in its plane frame ``d1 = gd (x x r)``,
+  ``d2 = gdd (x x r) - gd^2 r``, ``d3 = gddd (x x r) - 3 gd gdd r - gd^3 (x x r)`` (as
+  ``x . r = 0``, ``x x (x x r) = -r``)::
+
+      b_dddot = q_dddot + P3(E) - d3 - [ball_bottom] 3 (omega_dot x d1 + omega x (omega x d1 + d2))
+
+  where ``P3(E) = omega_ddot x E + 2 omega_dot x (omega x E) + omega x (omega_dot x E
+  + omega x (omega x E))`` is the jerk of a platform-fixed point; ``b_dddot_z = 0`` gives
+  ``gamma_dddot``.
 
 Where this departs from the paper
 ---------------------------------
@@ -170,14 +177,6 @@ class PlatformIK:
 # --------------------------------------------------------------------------- component algebra
 # These work on Python floats and on broadcastable numpy arrays alike.
 
-def _cross(a: Vec, b: Vec) -> Vec:
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def _dot(a: Vec, b: Vec) -> Any:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
 def _bad_float(ok: bool) -> float:
     return 0.0 if ok else _NAN
 
@@ -186,156 +185,166 @@ def _bad_array(ok: NDArray[np.bool_]) -> NDArray[np.float64]:
     return np.where(ok, 0.0, _NAN)
 
 
-def _platform_point(R: Sequence[Any], px: Any, py: Any, pz: Any) -> Vec:
-    """``R p`` for the attachment points (``pz`` None when all heights are zero)."""
+# --------------------------------------------------------------------------- layout cores
+# Written out on scalar components (no helper calls, few tuples): for one pose the cost is
+# that of the Python operations themselves, and every tuple or dict made is work for the
+# garbage collector too.
+
+def _core_ball_top(leg: tuple[Any, ...], q: Vec, R: Sequence[Any],
+                   rates: Sequence[Vec], tol2: float, sqrt: Callable[[Any], Any],
+                   bad_of: Callable[[Any], Any]) -> dict[str, Any]:
+    """Ball joints at the platform (paper 2.1): eqs. 1-4 and the rates derived above.
+
+    ``rates``: ``(q_dot, omega, q_ddot, omega_dot, q_dddot, omega_ddot)`` up to the
+    requested level (0, 2, 4 or 6 vectors).
+    """
+    l_i, inv_l, px, py, pz, sa, ca = leg
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
     if pz is None:
-        return (r00 * px + r01 * py, r10 * px + r11 * py, r20 * px + r21 * py)
-    return (r00 * px + r01 * py + r02 * pz, r10 * px + r11 * py + r12 * pz,
-            r20 * px + r21 * py + r22 * pz)
-
-
-# --------------------------------------------------------------------------- layout cores
-def _core_ball_top(leg: tuple[Any, ...], q: Vec, R: Sequence[Any], qd: Vec | None,
-                   w: Vec | None, qdd: Vec | None, wd: Vec | None, tol2: float,
-                   sqrt: Callable[[Any], Any], bad_of: Callable[[Any], Any]) -> dict[str, Any]:
-    """Ball joints at the platform (paper 2.1): eqs. 1-4 and the rates derived above."""
-    l_i, inv_l, px, py, pz, sa, ca = leg
-    p = _platform_point(R, px, py, pz)
-    top = (q[0] + p[0], q[1] + p[1], q[2] + p[2])
-    c_ = top[2] * inv_l                   # sin(beta), eq. 4
+        p0, p1, p2 = r00 * px + r01 * py, r10 * px + r11 * py, r20 * px + r21 * py
+    else:
+        p0 = r00 * px + r01 * py + r02 * pz
+        p1 = r10 * px + r11 * py + r12 * pz
+        p2 = r20 * px + r21 * py + r22 * pz
+    t0, t1, t2 = q[0] + p0, q[1] + p1, q[2] + p2
+    c_ = t2 * inv_l                       # sin(beta), eq. 4
     s2 = 1.0 - c_ * c_
-    ok = (s2 > tol2) & (top[2] > 0.0)
+    ok = (s2 > tol2) & (t2 > 0.0)
     bad = bad_of(ok)                      # 0 where reachable, NaN elsewhere
     sin_g = c_ + bad
     cos_g = sqrt(s2 + bad)                # > 0: leaning outward
     lc = l_i * cos_g
-    rz = top[2] + bad                     # l_i sin(beta)
-    r = (lc * sa, lc * ca, rz)            # eq. 2
-    xr = (-rz * sa, -rz * ca, lc)         # x_leg x r = l_i (cos(b) n3 - sin(b) d)
+    rz = t2 + bad                         # l_i sin(beta)
+    r0, r1 = lc * sa, lc * ca             # eq. 2
+    xr0, xr1 = -rz * sa, -rz * ca         # x_leg x r = l_i (cos(b) n3 - sin(b) d); z: lc
     res: dict[str, Any] = {
-        'ok': ok, 'bad': bad, 'p': p, 'top': top, 'r': r, 'xr': xr,
-        'b': (top[0] - r[0], top[1] - r[1], bad),
-        'x': (ca, -sa, 0.0), 'y': (sin_g * sa, sin_g * ca, -cos_g),
-        'z': (cos_g * sa, cos_g * ca, sin_g), 'sin_g': sin_g, 'cos_g': cos_g, 'lS': lc,
-        'sin_e': sin_g,
+        'ok': ok, 'p': (p0, p1, p2), 'top': (t0, t1, t2), 'r': (r0, r1, rz),
+        'b': (t0 - r0, t1 - r1, bad), 'x': (ca, -sa, 0.0), 'y': (sin_g * sa, sin_g * ca, -cos_g),
+        'z': (cos_g * sa, cos_g * ca, sin_g), 'sin_g': sin_g, 'cos_g': cos_g, 'sin_e': sin_g,
     }
-    if qd is None or w is None:
+    if not rates:
         return res
-    wp = _cross(w, p)
-    gd = (qd[2] + wp[2]) / lc             # top_dot_z = l_i cos(beta) beta_dot
+    (v0, v1, v2), (w0, w1, w2) = rates[0], rates[1]
+    wp0, wp1, wp2 = w1 * p2 - w2 * p1, w2 * p0 - w0 * p2, w0 * p1 - w1 * p0     # w x p
+    gd = (v2 + wp2) / lc                  # top_dot_z = l_i cos(beta) beta_dot
     res['gd'] = gd
-    res['bd'] = (qd[0] + wp[0] - gd * xr[0], qd[1] + wp[1] - gd * xr[1], bad)
-    if qdd is None or wd is None:
+    res['bd'] = (v0 + wp0 - gd * xr0, v1 + wp1 - gd * xr1, bad)
+    if len(rates) < 4:
         return res
-    ap = _cross(wd, p)
-    wwp = _cross(w, wp)
+    (a0, a1, a2), (u0, u1, u2) = rates[2], rates[3]
+    ap0, ap1, ap2 = u1 * p2 - u2 * p1, u2 * p0 - u0 * p2, u0 * p1 - u1 * p0     # wd x p
+    ww0, ww1, ww2 = w1 * wp2 - w2 * wp1, w2 * wp0 - w0 * wp2, w0 * wp1 - w1 * wp0
     g2 = gd * gd
-    gdd = (qdd[2] + ap[2] + wwp[2] + g2 * rz) / lc
+    gdd = (a2 + ap2 + ww2 + g2 * rz) / lc
     res['gdd'] = gdd
-    res['rigid'] = (p, wp, ap, wwp)
-    res['g2'] = g2
-    res['bdd'] = (qdd[0] + ap[0] + wwp[0] + g2 * r[0] - gdd * xr[0],
-                  qdd[1] + ap[1] + wwp[1] + g2 * r[1] - gdd * xr[1], bad)
+    res['bdd'] = (a0 + ap0 + ww0 + g2 * r0 - gdd * xr0, a1 + ap1 + ww1 + g2 * r1 - gdd * xr1,
+                  bad)
+    if len(rates) < 6:
+        return res
+    # Jerk (module docstring): q_dddot + P3(p) + 3 gd gdd r + gd^3 (x x r), less gddd x x r.
+    (j0, j1, j2), (k0, k1, k2) = rates[4], rates[5]
+    d0, d1, d2 = ap0 + ww0, ap1 + ww1, ap2 + ww2                                 # p_ddot
+    k_r = 3.0 * gd * gdd
+    k_xr = g2 * gd
+    m0 = (j0 + (k1 * p2 - k2 * p1) + 2.0 * (u1 * wp2 - u2 * wp1) + (w1 * d2 - w2 * d1)
+          + k_r * r0 + k_xr * xr0)
+    m1 = (j1 + (k2 * p0 - k0 * p2) + 2.0 * (u2 * wp0 - u0 * wp2) + (w2 * d0 - w0 * d2)
+          + k_r * r1 + k_xr * xr1)
+    m2 = (j2 + (k0 * p1 - k1 * p0) + 2.0 * (u0 * wp1 - u1 * wp0) + (w0 * d1 - w1 * d0)
+          + k_r * rz + k_xr * lc)
+    gddd = m2 / lc
+    res['gddd'] = gddd
+    res['bddd'] = (m0 - gddd * xr0, m1 - gddd * xr1, bad)
     return res
 
 
-def _core_ball_bottom(leg: tuple[Any, ...], q: Vec, R: Sequence[Any], qd: Vec | None,
-                      w: Vec | None, qdd: Vec | None, wd: Vec | None, tol2: float,
-                      sqrt: Callable[[Any], Any], bad_of: Callable[[Any], Any]
-                      ) -> dict[str, Any]:
-    """Ball joints on the AGVs (paper 2.2): eqs. 1, 14-16 and the rates derived above."""
+def _core_ball_bottom(leg: tuple[Any, ...], q: Vec, R: Sequence[Any],
+                      rates: Sequence[Vec], tol2: float, sqrt: Callable[[Any], Any],
+                      bad_of: Callable[[Any], Any]) -> dict[str, Any]:
+    """Ball joints on the AGVs (paper 2.2): eqs. 1, 14-16 and the rates derived above.
+
+    ``rates`` as for :func:`_core_ball_top`.
+    """
     l_i, inv_l, px, py, pz, sa, ca = leg
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
-    p = _platform_point(R, px, py, pz)
-    d = (r00 * sa + r01 * ca, r10 * sa + r11 * ca, r20 * sa + r21 * ca)   # R d^p
-    x = (r00 * ca - r01 * sa, r10 * ca - r11 * sa, r20 * ca - r21 * sa)   # R x^p
-    top = (q[0] + p[0], q[1] + p[1], q[2] + p[2])
-    a_ = d[2]                             # A = (R d^p)_z;  B = (R k3)_z = r22
-    c_ = top[2] * inv_l                   # C
+    if pz is None:
+        p0, p1, p2 = r00 * px + r01 * py, r10 * px + r11 * py, r20 * px + r21 * py
+    else:
+        p0 = r00 * px + r01 * py + r02 * pz
+        p1 = r10 * px + r11 * py + r12 * pz
+        p2 = r20 * px + r21 * py + r22 * pz
+    d0, d1, a_ = r00 * sa + r01 * ca, r10 * sa + r11 * ca, r20 * sa + r21 * ca  # R d^p
+    x0, x1, x2 = r00 * ca - r01 * sa, r10 * ca - r11 * sa, r20 * ca - r21 * sa  # R x^p
+    q0, q1, q2 = q
+    t0, t1, t2 = q0 + p0, q1 + p1, q2 + p2
+    # A = (R d^p)_z = a_;  B = (R k3)_z = r22
+    c_ = t2 * inv_l                       # C
     rho2 = a_ * a_ + r22 * r22
     s2 = rho2 - c_ * c_
-    ok = (s2 > tol2) & (top[2] > 0.0)
+    ok = (s2 > tol2) & (t2 > 0.0)
     bad = bad_of(ok)                      # 0 where reachable, NaN elsewhere
     s_ = sqrt(s2 + bad)
     inv = 1.0 / (rho2 + bad)
     cos_g = (a_ * c_ + r22 * s_) * inv    # zeta = atan2(B, A) - acos(C / rho)
     sin_g = (r22 * c_ - a_ * s_) * inv
     sin_e = c_ + bad
-    z = (cos_g * d[0] + sin_g * r02, cos_g * d[1] + sin_g * r12, sin_e)   # r / l_i
-    n = (cos_g * r02 - sin_g * d[0], cos_g * r12 - sin_g * d[1])          # -y_leg
-    rz = top[2] + bad
-    r = (l_i * z[0], l_i * z[1], rz)
+    z0, z1 = cos_g * d0 + sin_g * r02, cos_g * d1 + sin_g * r12                 # r / l_i
+    n0, n1 = cos_g * r02 - sin_g * d0, cos_g * r12 - sin_g * d1                 # -y_leg
+    rz = t2 + bad
+    r0, r1 = l_i * z0, l_i * z1
     ls_ = l_i * s_
-    xr = (l_i * n[0], l_i * n[1], ls_)        # x_leg x r = l_i (cos u - sin d) = -l_i y_leg
-    e = (p[0] - r[0], p[1] - r[1], -q[2])  # b - q (b_z = 0)
+    xr0, xr1 = l_i * n0, l_i * n1         # x_leg x r = l_i (cos u - sin d) = -l_i y_leg
+    e0, e1, e2 = p0 - r0, p1 - r1, -q2    # b - q (b_z = 0)
     res: dict[str, Any] = {
-        'ok': ok, 'bad': bad, 'p': p, 'top': top, 'r': r, 'xr': xr,
-        'b': (q[0] + e[0], q[1] + e[1], bad), 'x': x, 'y': (-n[0], -n[1], -s_), 'z': z,
-        'sin_g': sin_g, 'cos_g': cos_g, 'lS': ls_, 'sin_e': sin_e,
+        'ok': ok, 'p': (p0, p1, p2), 'top': (t0, t1, t2), 'r': (r0, r1, rz),
+        'b': (q0 + e0, q1 + e1, bad), 'x': (x0, x1, x2), 'y': (-n0, -n1, -s_),
+        'z': (z0, z1, sin_e), 'sin_g': sin_g, 'cos_g': cos_g, 'sin_e': sin_e,
     }
-    if qd is None or w is None:
+    if not rates:
         return res
-    we = _cross(w, e)
-    gd = (qd[2] + we[2]) / xr[2]
+    (v0, v1, v2), (w0, w1, w2) = rates[0], rates[1]
+    we0, we1, we2 = w1 * e2 - w2 * e1, w2 * e0 - w0 * e2, w0 * e1 - w1 * e0     # w x e
+    gd = (v2 + we2) / ls_
     res['gd'] = gd
-    res['bd'] = (qd[0] + we[0] - gd * xr[0], qd[1] + we[1] - gd * xr[1], bad)
-    if qdd is None or wd is None:
+    res['bd'] = (v0 + we0 - gd * xr0, v1 + we1 - gd * xr1, bad)
+    if len(rates) < 4:
         return res
-    ae = _cross(wd, e)
-    ww = _cross(w, we)
-    c1 = 2.0 * gd * _dot(w, r)
-    c2 = gd * (2.0 * _dot(w, x) + gd)
-    gdd = (qdd[2] + ae[2] + ww[2] - c1 * x[2] + c2 * rz) / xr[2]
+    (a0, a1, a2), (u0, u1, u2) = rates[2], rates[3]
+    ae0, ae1, ae2 = u1 * e2 - u2 * e1, u2 * e0 - u0 * e2, u0 * e1 - u1 * e0     # wd x e
+    ww0, ww1, ww2 = w1 * we2 - w2 * we1, w2 * we0 - w0 * we2, w0 * we1 - w1 * we0
+    c1 = 2.0 * gd * (w0 * r0 + w1 * r1 + w2 * rz)
+    c2 = gd * (2.0 * (w0 * x0 + w1 * x1 + w2 * x2) + gd)
+    gdd = (a2 + ae2 + ww2 - c1 * x2 + c2 * rz) / ls_
     res['gdd'] = gdd
-    res['rigid'] = (e, we, ae, ww)
-    res['g2'] = gd * gd
-    res['bdd'] = (qdd[0] + ae[0] + ww[0] - c1 * x[0] + c2 * r[0] - gdd * xr[0],
-                  qdd[1] + ae[1] + ww[1] - c1 * x[1] + c2 * r[1] - gdd * xr[1], bad)
-    return res
-
-
-def _jerk(res: dict[str, Any], frame_turns: bool, w: Vec, wd: Vec, qddd: Vec,
-          wdd: Vec) -> tuple[Any, Vec]:
-    """Jerk level for either layout (module docstring), in closed form.
-
-    With ``E`` the vector from the platform to the point whose jerk is wanted (``p`` for
-    ball_top, ``e = b - q`` for ball_bottom), fixed in the platform but for the leg turning
-    in its plane, and the relative derivatives of the leg vector ``r`` in its plane frame
-    (``delta r = gd (x x r)``, ``delta (x x r) = -gd r`` since ``x . r = 0``)::
-
-        b_dddot = q_dddot + P3(E) - r_dddot_rel - [frame turns] 3 (wd x d1 + w x (w x d1 + d2))
-
-    with ``P3(E) = wdd x E + 2 wd x (w x E) + w x (wd x E + w x (w x E))`` the jerk of a
-    platform-fixed point, ``d1 = gd (x x r)``, ``d2 = gdd (x x r) - gd^2 r`` the first two
-    relative derivatives of ``r`` and ``r_dddot_rel = gddd (x x r) - 3 gd gdd r
-    - gd^3 (x x r)``. ``omega_f`` (the leg-plane frame's rate) is ``omega`` for ball_bottom
-    and zero for ball_top.
-    """
-    r, xr = res['r'], res['xr']
-    big_e, we, ae, ww = res['rigid']
-    gd, gdd = res['gd'], res['gdd']
-    c1 = _cross(wdd, big_e)
-    c2 = _cross(wd, we)
-    c3 = _cross(w, (ae[0] + ww[0], ae[1] + ww[1], ae[2] + ww[2]))
+    res['bdd'] = (a0 + ae0 + ww0 - c1 * x0 + c2 * r0 - gdd * xr0,
+                  a1 + ae1 + ww1 - c1 * x1 + c2 * r1 - gdd * xr1, bad)
+    if len(rates) < 6:
+        return res
+    # Jerk (module docstring): q_dddot + P3(e) + 3 gd gdd r + gd^3 (x x r)
+    # - 3 (wd x d1 + w x (w x d1 + d2)), less gddd x x r.
+    (j0, j1, j2), (k0, k1, k2) = rates[4], rates[5]
+    h0, h1, h2 = ae0 + ww0, ae1 + ww1, ae2 + ww2                                 # e_ddot
+    g2 = gd * gd
     k_r = 3.0 * gd * gdd
-    k_xr = res['g2'] * gd
-    m0 = qddd[0] + c1[0] + 2.0 * c2[0] + c3[0] + k_r * r[0] + k_xr * xr[0]
-    m1 = qddd[1] + c1[1] + 2.0 * c2[1] + c3[1] + k_r * r[1] + k_xr * xr[1]
-    m2 = qddd[2] + c1[2] + 2.0 * c2[2] + c3[2] + k_r * r[2] + k_xr * xr[2]
-    if frame_turns:
-        # 3 (wd x d1 + w x (w x d1 + d2)) with d1 = gd xr, d2 = gdd xr - gd^2 r
-        g2 = res['g2']
-        wxr = _cross(w, xr)
-        f = (gd * wxr[0] + gdd * xr[0] - g2 * r[0], gd * wxr[1] + gdd * xr[1] - g2 * r[1],
-             gd * wxr[2] + gdd * xr[2] - g2 * r[2])
-        wf = _cross(w, f)
-        dxr = _cross(wd, xr)
-        m0 = m0 - 3.0 * (gd * dxr[0] + wf[0])
-        m1 = m1 - 3.0 * (gd * dxr[1] + wf[1])
-        m2 = m2 - 3.0 * (gd * dxr[2] + wf[2])
-    gddd = m2 / res['lS']
-    return gddd, (m0 - gddd * xr[0], m1 - gddd * xr[1], res['bad'])
+    k_xr = g2 * gd
+    # f = w x d1 + d2 with d1 = gd xr, d2 = gdd xr - gd^2 r
+    wx0, wx1, wx2 = w1 * ls_ - w2 * xr1, w2 * xr0 - w0 * ls_, w0 * xr1 - w1 * xr0   # w x xr
+    f0 = gd * wx0 + gdd * xr0 - g2 * r0
+    f1 = gd * wx1 + gdd * xr1 - g2 * r1
+    f2 = gd * wx2 + gdd * ls_ - g2 * rz
+    m0 = (j0 + (k1 * e2 - k2 * e1) + 2.0 * (u1 * we2 - u2 * we1) + (w1 * h2 - w2 * h1)
+          + k_r * r0 + k_xr * xr0
+          - 3.0 * (gd * (u1 * ls_ - u2 * xr1) + (w1 * f2 - w2 * f1)))
+    m1 = (j1 + (k2 * e0 - k0 * e2) + 2.0 * (u2 * we0 - u0 * we2) + (w2 * h0 - w0 * h2)
+          + k_r * r1 + k_xr * xr1
+          - 3.0 * (gd * (u2 * xr0 - u0 * ls_) + (w2 * f0 - w0 * f2)))
+    m2 = (j2 + (k0 * e1 - k1 * e0) + 2.0 * (u0 * we1 - u1 * we0) + (w0 * h1 - w1 * h0)
+          + k_r * rz + k_xr * ls_
+          - 3.0 * (gd * (u0 * xr1 - u1 * xr0) + (w0 * f1 - w1 * f0)))
+    gddd = m2 / ls_
+    res['gddd'] = gddd
+    res['bddd'] = (m0 - gddd * xr0, m1 - gddd * xr1, bad)
+    return res
 
 
 # --------------------------------------------------------------------------- public entry
@@ -437,14 +446,8 @@ def _single(mech: Mechanism, ball_top: bool, shape: tuple[int, ...], q: NDArray[
     qf = q.ravel().tolist()
     Rf = R.ravel().tolist()
     rf = [a.ravel().tolist() for a in rates]
-    qd, w = (rf[0], rf[1]) if n_levels >= 1 else (None, None)
-    qdd, wd = (rf[2], rf[3]) if n_levels >= 2 else (None, None)
     core = _core_ball_top if ball_top else _core_ball_bottom
-    legs = [core(leg, qf, Rf, qd, w, qdd, wd, tol2, math.sqrt, _bad_float)
-            for leg in mech._leg_floats]
-    if n_levels >= 3:
-        for res in legs:
-            res['gddd'], res['bddd'] = _jerk(res, not ball_top, w, wd, rf[4], rf[5])  # type: ignore[arg-type]
+    legs = [core(leg, qf, Rf, rf, tol2, math.sqrt, _bad_float) for leg in mech._leg_floats]
     vec_names = _VEC_NAMES[:7 + n_levels]
     sca_names = ('sin_e', 'sin_g', 'cos_g') + _SCA_NAMES[:n_levels]
     # One numpy call for all vectors and one for all scalars; the outputs are views.
@@ -507,11 +510,7 @@ def _batched(mech: Mechanism, ball_top: bool, shape: tuple[int, ...], q: NDArray
         qc = (c[0], c[1], c[2])
         Rc = tuple(c[3:12])
         rc = [(c[12 + 3 * j], c[13 + 3 * j], c[14 + 3 * j]) for j in range(len(rates))]
-        qd, w = (rc[0], rc[1]) if n_levels >= 1 else (None, None)
-        qdd, wd = (rc[2], rc[3]) if n_levels >= 2 else (None, None)
-        res = core(leg, qc, Rc, qd, w, qdd, wd, tol2, np.sqrt, _bad_array)
-        if n_levels >= 3:
-            res['gddd'], res['bddd'] = _jerk(res, not ball_top, w, wd, rc[4], rc[5])  # type: ignore[arg-type]
+        res = core(leg, qc, Rc, rc, tol2, np.sqrt, _bad_array)
         sin_e = np.arcsin(res['sin_e'])
         res['elevation'] = sin_e
         res['gamma'] = sin_e if ball_top else np.arctan2(res['sin_g'], res['cos_g'])
