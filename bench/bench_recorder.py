@@ -146,14 +146,13 @@ def _read_bag(bag: pathlib.Path) -> tuple[dict[str, int], int, int, dict[str, li
 def _runs(seqs: list[int]) -> list[str]:
     """Sorted sequence numbers as runs, e.g. ``['5', '9-12']``."""
     out: list[str] = []
-    start = prev = None
-    for s in [*seqs, None]:
-        if start is not None and (s is None or s != prev + 1):
-            out.append(f'{start}' if start == prev else f'{start}-{prev}')
-            start = None
-        if start is None:
-            start = s
-        prev = s
+    i = 0
+    while i < len(seqs):
+        j = i
+        while j + 1 < len(seqs) and seqs[j + 1] == seqs[j] + 1:
+            j += 1
+        out.append(f'{seqs[i]}' if i == j else f'{seqs[i]}-{seqs[j]}')
+        i = j + 1
     return out
 
 
