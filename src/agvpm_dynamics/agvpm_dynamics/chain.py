@@ -308,32 +308,33 @@ def _flags_single(config: ChainConfig, ik: PlatformIK, forces: LegForces, motion
     """:func:`_flags` for one sample, on Python floats (numpy's per-call cost dominates)."""
     lim = config.agv_limits
     assert ik.b_dot is not None
-    b_dot = ik.b_dot.tolist()
-    drive_acc = motion.drive_acceleration.tolist()
-    steer_rate = motion.steer_rate.tolist()
-    steer_acc = motion.steer_acceleration.tolist()
-    drive = torques.drive_torque.tolist()
-    steer = torques.steer_torque.tolist()
-    heading = motion.steer_angle.tolist()
+    max_speed2 = lim.max_speed * lim.max_speed
     max_acc = lim.max_acceleration / config.agv.wheel_radius
-    per_leg = {
-        'unreachable': [not v for v in ik.reachable.tolist()],
-        'lift_off': forces.lift_off.tolist(),
-        'friction_exceeded': forces.friction_exceeded.tolist(),
-        'speed_exceeded': [v[0] * v[0] + v[1] * v[1] > lim.max_speed * lim.max_speed
-                           for v in b_dot],
-        'acceleration_exceeded': [abs(v) > max_acc for v in drive_acc],
-        'steer_rate_exceeded': [abs(v) > lim.max_steer_rate for v in steer_rate],
-        'steer_acceleration_exceeded': [abs(v) > lim.max_steer_acceleration
-                                        for v in steer_acc],
-        'drive_torque_exceeded': [abs(v) > lim.max_drive_torque for v in drive],
-        'steer_torque_exceeded': [abs(v) > lim.max_steer_torque for v in steer],
-    }
-    finite = all(math.isfinite(v) for v in drive + steer + heading)
-    ok = (finite and not any(any(v) for v in per_leg.values())
-          and not bool(forces.ill_conditioned) and bool(forces.valid))
-    return ChainFlags(ill_conditioned=forces.ill_conditioned, ok=np.array(ok),
-                      **{k: np.array(v) for k, v in per_leg.items()})
+    max_rate, max_steer_acc = lim.max_steer_rate, lim.max_steer_acceleration
+    max_drive, max_steer = lim.max_drive_torque, lim.max_steer_torque
+    drive, steer = torques.drive_torque.tolist(), torques.steer_torque.tolist()
+    heading = motion.steer_angle.tolist()
+    # per-leg flags in the order of ChainFlags.NAMES without ill_conditioned, then ok
+    values = [not v for v in ik.reachable.tolist()]
+    values += forces.lift_off.tolist()
+    values += forces.friction_exceeded.tolist()
+    values += [v[0] * v[0] + v[1] * v[1] > max_speed2 for v in ik.b_dot.tolist()]
+    values += [abs(v) > max_acc for v in motion.drive_acceleration.tolist()]
+    values += [abs(v) > max_rate for v in motion.steer_rate.tolist()]
+    values += [abs(v) > max_steer_acc for v in motion.steer_acceleration.tolist()]
+    values += [abs(v) > max_drive for v in drive]
+    values += [abs(v) > max_steer for v in steer]
+    finite = all(map(math.isfinite, drive + steer + heading))
+    ok = (finite and not any(values) and not bool(forces.ill_conditioned)
+          and bool(forces.valid))
+    values.append(ok)
+    out = np.array(values, dtype=bool)
+    return ChainFlags(unreachable=out[0:3], ill_conditioned=forces.ill_conditioned,
+                      lift_off=out[3:6], friction_exceeded=out[6:9], speed_exceeded=out[9:12],
+                      acceleration_exceeded=out[12:15], steer_rate_exceeded=out[15:18],
+                      steer_acceleration_exceeded=out[18:21],
+                      drive_torque_exceeded=out[21:24], steer_torque_exceeded=out[24:27],
+                      ok=out[27, ...])
 
 
 def _rates(traj: TrajectoryLike) -> tuple[FloatArray | None, FloatArray | None]:

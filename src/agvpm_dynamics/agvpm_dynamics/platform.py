@@ -164,6 +164,13 @@ class LegForces:
         ``mu > limits.max_mu`` (includes lift-off).
     valid : ndarray of bool, shape (S...)
         All forces finite (legs reachable, matrix regular).
+
+    Notes
+    -----
+    For batches the per-leg arrays are views on component-major storage
+    (``force_on_agv[..., i, 0]`` is contiguous over the samples), not C-contiguous blocks;
+    use ``np.ascontiguousarray`` where a C layout is needed. The unused revolute moment is a
+    zero array (``moment_on_platform`` for ``ball_top``, ``moment_on_agv`` otherwise).
     """
 
     force_on_agv: FloatArray
@@ -265,7 +272,7 @@ def _legs_core(s: list[Vec], y: list[Vec], force: Vec, moment: Vec, l2: float,
     nx = e1y * e2z - e1z * e2y
     ny = e1z * e2x - e1x * e2z
     nz = e1x * e2y - e1y * e2x
-    h = [yi[0] * si[0] + yi[1] * si[1] + yi[2] * si[2] for yi, si in zip(y, s)]
+    h = [yi[0] * si[0] + yi[1] * si[1] + yi[2] * si[2] for yi, si in zip(y, s, strict=True)]
     forces: list[Vec] = []
     cols = 0.0
     inv_rows = 0.0
@@ -316,7 +323,11 @@ def _legs_core(s: list[Vec], y: list[Vec], force: Vec, moment: Vec, l2: float,
 
 
 def _vecs_of(a: NDArray[np.float64]) -> list[Vec]:
-    """(n, 3, 3) -> per leg a tuple of 3 contiguous (n,) component arrays."""
+    """(n, 3, 3) -> per leg a tuple of 3 (n,) component arrays: views where the samples are
+    contiguous (or broadcast), as in the component-major arrays of ``platform_ik``, else
+    contiguous copies."""
+    if a.strides[0] in (0, a.itemsize):
+        return [(a[:, i, 0], a[:, i, 1], a[:, i, 2]) for i in range(3)]
     c = np.ascontiguousarray(np.transpose(a, (1, 2, 0)))
     return [(c[i, 0], c[i, 1], c[i, 2]) for i in range(3)]
 
@@ -510,13 +521,15 @@ def platform_inverse_dynamics(
     R_ = np.broadcast_to(R_, batch + (3, 3)).reshape(n, 9)
     omega_, omega_dot_, q_ddot_ = (np.broadcast_to(a, batch + (3,)).reshape(n, 3)
                                    for a in vecs)
-    force: FloatArray = np.empty((n, 3, 3))
-    force_on_agv: FloatArray = np.empty((n, 3, 3))
-    moment: FloatArray = np.empty((n, 3, 3))
-    axial: FloatArray = np.empty((n, 3))
-    transverse: FloatArray = np.empty((n, 3))
-    normal: FloatArray = np.empty((n, 3))
-    mu: FloatArray = np.empty((n, 3))
+    # Component-major storage (component, leg, sample), returned as transposed views: the
+    # chunks are written with contiguous copies.
+    force: FloatArray = np.empty((3, 3, n))
+    force_on_agv: FloatArray = np.empty((3, 3, n))
+    moment: FloatArray = np.empty((3, 3, n))
+    axial: FloatArray = np.empty((3, n))
+    transverse: FloatArray = np.empty((3, n))
+    normal: FloatArray = np.empty((3, n))
+    mu: FloatArray = np.empty((3, n))
     condition: FloatArray = np.empty(n)
     with np.errstate(divide='ignore', invalid='ignore'):
         for start in range(0, n, _CHUNK):
@@ -531,33 +544,40 @@ def platform_inverse_dynamics(
             for i in range(3):
                 fi, ri = f[i], r_c[i]
                 mom = _cross(fi, ri)  # -r x f
-                axial[c, i] = _dot(fi, ri) / np.sqrt(_dot(ri, ri))
-                transverse[c, i] = _dot(fi, x_c[i])
-                normal[c, i] = fi[2]
-                mu[c, i] = np.sqrt(fi[0] * fi[0] + fi[1] * fi[1]) / fi[2]
+                axial[i, c] = _dot(fi, ri) / np.sqrt(_dot(ri, ri))
+                transverse[i, c] = _dot(fi, x_c[i])
+                normal[i, c] = fi[2]
+                mu[i, c] = np.sqrt(fi[0] * fi[0] + fi[1] * fi[1]) / fi[2]
                 for k in range(3):
-                    force[c, i, k] = fi[k]
-                    np.negative(fi[k], out=force_on_agv[c, i, k])
-                    moment[c, i, k] = mom[k]
+                    force[k, i, c] = fi[k]
+                    np.negative(fi[k], out=force_on_agv[k, i, c])
+                    moment[k, i, c] = mom[k]
     condition[~np.isfinite(condition)] = _INF
     lift_off = normal <= 0.0
     mu[lift_off] = _INF
     finite = np.isfinite(axial) & np.isfinite(transverse)
-    zeros = np.zeros((n, 3, 3))
-    moment_on_agv, moment_on_platform = (moment, zeros) if ball_top else (zeros, moment)
-    vec_shape, leg_shape = batch + (3, 3), batch + (3,)
+    zeros = np.zeros(batch + (3, 3))
+    vec_shape, leg_shape = (3, 3) + batch, (3,) + batch
+
+    def vec(a: FloatArray) -> FloatArray:
+        return np.moveaxis(a.reshape(vec_shape), (0, 1), (-1, -2))
+
+    def leg(a: NDArray[Any]) -> NDArray[Any]:
+        return np.moveaxis(a.reshape(leg_shape), 0, -1)
+
+    moment_on_agv, moment_on_platform = (vec(moment), zeros) if ball_top else (zeros, vec(moment))
     return LegForces(
-        force_on_agv=force_on_agv.reshape(vec_shape),
-        moment_on_agv=moment_on_agv.reshape(vec_shape),
-        force_on_platform=force.reshape(vec_shape),
-        moment_on_platform=moment_on_platform.reshape(vec_shape),
-        axial_force=axial.reshape(leg_shape),
-        transverse_force=transverse.reshape(leg_shape),
-        normal_force=normal.reshape(leg_shape),
-        mu=mu.reshape(leg_shape),
+        force_on_agv=vec(force_on_agv),
+        moment_on_agv=moment_on_agv,
+        force_on_platform=vec(force),
+        moment_on_platform=moment_on_platform,
+        axial_force=leg(axial),
+        transverse_force=leg(transverse),
+        normal_force=leg(normal),
+        mu=leg(mu),
         condition=condition.reshape(batch),
         ill_conditioned=(~(condition <= limits.max_condition)).reshape(batch),
-        lift_off=lift_off.reshape(leg_shape),
-        friction_exceeded=(mu > limits.max_mu).reshape(leg_shape),
-        valid=(np.isfinite(condition) & np.all(finite, axis=-1)).reshape(batch),
+        lift_off=leg(lift_off),
+        friction_exceeded=leg(mu > limits.max_mu),
+        valid=(np.isfinite(condition) & np.all(finite, axis=0)).reshape(batch),
     )
