@@ -11,6 +11,7 @@ and ranges itself.
 from __future__ import annotations
 
 import dataclasses
+import os
 import re
 import sys
 from collections.abc import Callable
@@ -20,7 +21,7 @@ import numpy as np
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 
@@ -89,18 +90,50 @@ def declare_dataclass(node: Node, prefix: str, cls: type, default: Any = None) -
     return values
 
 
+#: environment variable choosing the executor of :func:`run_node`: ``events`` (default) or
+#: ``single`` (rclpy's SingleThreadedExecutor)
+EXECUTOR_ENV = 'AGVPM_EXECUTOR'
+
+
+def make_executor(kind: str | None = None) -> Executor:
+    """The executor the agvpm nodes spin in.
+
+    ``events`` (default): rclpy's EventsExecutor (``rclpy.experimental``, C++, event queue
+    and timer manager, shipped with Jazzy's rclpy 7.1). It costs about 40 us of CPU per
+    received message where the SingleThreadedExecutor costs about 230 us on this hardware
+    (a wait set rebuilt in Python for every callback), which decides whether a driver keeps
+    up with 1000 Hz setpoints on a small computer. Callbacks run one at a time in the
+    spinning thread, as with the SingleThreadedExecutor. ``single``: rclpy's
+    SingleThreadedExecutor, the conservative choice if the experimental executor misbehaves
+    on a platform. Chosen by ``kind`` or else the ``AGVPM_EXECUTOR`` environment variable.
+    """
+    kind = (kind or os.environ.get(EXECUTOR_ENV) or 'events').strip().lower()
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    if kind == 'single':
+        return SingleThreadedExecutor()
+    raise ValueError(f'{EXECUTOR_ENV} must be "events" or "single", not {kind!r}')
+
+
 def run_node(factory: Callable[[], Node], name: str, args: list[str] | None = None) -> int:
     """Run a node the Jazzy way: init, spin until Ctrl-C or shutdown, destroy, try_shutdown.
 
-    A ``ValueError`` from the node's constructor (bad parameters) is printed as one line and
-    gives exit status 2, not a traceback. A shutdown that arrives while the node is still
-    being built (SIGINT/SIGTERM during start-up) ends quietly with status 0.
+    The node spins in :func:`make_executor`'s executor. A ``ValueError`` from the node's
+    constructor (bad parameters) is printed as one line and gives exit status 2, not a
+    traceback. A shutdown that arrives while the node is still being built (SIGINT/SIGTERM
+    during start-up) ends quietly with status 0.
     """
     rclpy.init(args=args)
     node = None
     try:
+        executor = make_executor()
         node = factory()
-        rclpy.spin(node)
+        executor.add_node(node)
+        # spin_once in a Python loop, not spin(): the EventsExecutor's spin() runs in C++
+        # and does not return when the signal handler shuts the context down
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.2)
     except ValueError as exc:
         print(f'{name}: {exc}', file=sys.stderr)
         return 2
@@ -112,6 +145,7 @@ def run_node(factory: Callable[[], Node], name: str, args: list[str] | None = No
         if rclpy.ok():
             raise
     finally:
+        # (no executor.shutdown(): the EventsExecutor's blocks once the context is down)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
