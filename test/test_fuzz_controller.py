@@ -205,27 +205,33 @@ def test_fuzz_controller(tmp_path) -> None:  # type: ignore[no-untyped-def]
     assert alive, 'the controller died:\n' + log[-3000:]
     t_read = time.monotonic()
 
-    # every command has its status: the first status after it counts it
-    statuses = [m for _, m in recorded['/platform/status']]
-    own: dict[int, object] = {}
+    # every refusal has its status, published at once (the others come at status_rate_hz):
+    # between two statuses at most one command was refused, the last one they count
+    statuses = sorted((m for _, m in recorded['/platform/status']),
+                      key=lambda m: m.commands_received)  # type: ignore[attr-defined]
+    refused: dict[int, object] = {}
+    rejected = 0
     for m in statuses:
-        own.setdefault(m.commands_received, m)
-    assert max(own) == N_COMMANDS and all(k in own for k in range(1, N_COMMANDS + 1))
+        delta = m.commands_rejected - rejected  # type: ignore[attr-defined]
+        assert delta in (0, 1), (m.commands_received, delta)  # type: ignore[attr-defined]
+        if delta:
+            refused[m.commands_received] = m  # type: ignore[attr-defined]
+        rejected = m.commands_rejected  # type: ignore[attr-defined]
+    assert statuses[-1].commands_received == N_COMMANDS  # type: ignore[attr-defined]
     refusals = collections.Counter()
     executed_bad = []
-    bad_stamps = {s for kind, s in sent if kind in INVALID or kind in INFEASIBLE}
-    bad_stamps -= {s for kind, s in sent if kind == 'valid' or kind in OTHER}
+    bad_stamps: set[int] = set()
     accepted_ns = -1  # stamp of the last command not refused (the stamp check's reference)
     for k, (kind, stamp) in enumerate(sent, start=1):
-        before = own[k - 1].commands_rejected if k > 1 else 0  # type: ignore[attr-defined]
-        st = own[k]
-        delta = st.commands_rejected - before  # type: ignore[attr-defined]
-        assert delta in (0, 1), (k, delta)
+        delta = int(k in refused)
         if delta:
+            st = refused[k]
             refusals[st.code] += 1  # type: ignore[attr-defined]
             assert st.state == st.REJECTED and st.code and st.reason, (k, st)  # type: ignore[attr-defined]
         if kind in ('repeat', 'back') and stamp > accepted_ns:
             kind = 'valid'  # it repeated a refused command's stamp: a fresh stamp
+        if kind in INVALID or kind in INFEASIBLE:
+            bad_stamps.add(stamp)
         if not delta:
             accepted_ns = stamp
         if kind in INVALID:
@@ -234,6 +240,7 @@ def test_fuzz_controller(tmp_path) -> None:  # type: ignore[no-untyped-def]
             # refused for what it is, or already by a stamp check (after an early stamp)
             assert st.code in (INFEASIBLE[kind], *STAMP_CODES), (k, kind, st.code, st.reason)  # type: ignore[attr-defined]
     # no command that had to be refused was executed (no setpoint carries its stamp)
+    bad_stamps -= {s for kind, s in sent if kind == 'valid' or kind in OTHER}
     for i in AGVS:
         executed_bad += [stamp_ns(m.header.stamp) for _, m in recorded[f'/agv{i}/setpoint']
                          if stamp_ns(m.header.stamp) in bad_stamps]

@@ -280,15 +280,15 @@ def test_maneuver_across_network_namespaces(network: tuple[Network, str], procs:
     c0, step = stamp(commands[0]), 10_000_000
     grid = {c0 + k * step for k in range(len(commands) - N_COMMANDS, N_COMMANDS)}
     assert {stamp(c) for c in commands} <= grid
-    # the commands the controller executed: one status each, carrying the command's stamp
-    executed = {stamp_of(st.last_command_stamp) for st in msgs['/platform/status']  # type: ignore[attr-defined]
-                if st.state in (0, 1)}  # type: ignore[attr-defined]  # OK, LIMITED
+    # the commands the controller executed: the TRACK setpoints carry their stamps
+    executed = {stamp(s) for i in AGVS for s in msgs.get(f'/agv{i}/setpoint', [])
+                if s.mode == 0}  # type: ignore[attr-defined]  # MODE_TRACK
     start = min({stamp(c) for c in commands} | executed)
     missing = sorted((t - start) // step for t in
                      {start + k * step for k in range(N_COMMANDS)} - executed)
     if missing:
         print(f'{discovery}: the controller did not execute commands {_ranges(missing)} '
-              '(or the recorder missed their status)')
+              '(or the recorder missed their setpoints)')
     # a starved controller drops commands from its queue (see the load benchmark); that is
     # not what this test is about (it prints them), but most of the maneuver must run
     assert len(executed) >= 0.5 * N_COMMANDS, f'commands {_ranges(missing)} not executed'

@@ -113,51 +113,70 @@ def pose_stamped(stamp: Time, q: FloatArray, R: FloatArray) -> PoseStamped:
 def setpoint_messages(stamp: Time, mode: int, b: FloatArray, b_dot: FloatArray,
                       b_ddot: FloatArray, steer_angle: FloatArray, steer_rate: FloatArray,
                       steer_acceleration: FloatArray, drive_rate: FloatArray,
-                      drive_acceleration: FloatArray) -> list[AgvSetpoint]:
-    """Three ``AgvSetpoint`` from per-AGV arrays (b*: (3, 3) world; the rest (3,))."""
-    out = []
-    for i in range(3):
-        msg = AgvSetpoint()
+                      drive_acceleration: FloatArray,
+                      out: list[AgvSetpoint] | None = None) -> list[AgvSetpoint]:
+    """Three ``AgvSetpoint`` from per-AGV arrays (b*: (3, 3) world; the rest (3,)).
+
+    ``out``: three messages to fill in place instead of new ones (a publisher copies a
+    message when it publishes it, so a node may reuse its messages; this halves the cost).
+    """
+    msgs = out if out is not None else [AgvSetpoint() for _ in range(3)]
+    pos, vel, acc = b.tolist(), b_dot.tolist(), b_ddot.tolist()
+    angle, rate, steer_acc = steer_angle.tolist(), steer_rate.tolist(), \
+        steer_acceleration.tolist()
+    drive, drive_acc = drive_rate.tolist(), drive_acceleration.tolist()
+    for i, msg in enumerate(msgs):
         msg.header.stamp = stamp
         msg.header.frame_id = 'world'
         msg.agv = i + 1
         msg.mode = mode
-        msg.position = to_point(b[i])
-        msg.velocity = to_vector3(b_dot[i])
-        msg.acceleration = to_vector3(b_ddot[i])
-        msg.steer_angle = float(steer_angle[i])
-        msg.steer_rate = float(steer_rate[i])
-        msg.steer_acceleration = float(steer_acceleration[i])
-        msg.drive_rate = float(drive_rate[i])
-        msg.drive_acceleration = float(drive_acceleration[i])
-        out.append(msg)
-    return out
+        p, v, a = msg.position, msg.velocity, msg.acceleration
+        p.x, p.y, p.z = pos[i]
+        v.x, v.y, v.z = vel[i]
+        a.x, a.y, a.z = acc[i]
+        msg.steer_angle = angle[i]
+        msg.steer_rate = rate[i]
+        msg.steer_acceleration = steer_acc[i]
+        msg.drive_rate = drive[i]
+        msg.drive_acceleration = drive_acc[i]
+    return msgs
 
 
-def torque_messages(stamp: Time, drive_torque: FloatArray,
-                    steer_torque: FloatArray) -> list[AgvTorque]:
-    """Three ``AgvTorque`` from per-AGV arrays (3,) [N m]."""
-    return [AgvTorque(header=_header(stamp), agv=i + 1, drive_torque=float(drive_torque[i]),
-                      steer_torque=float(steer_torque[i])) for i in range(3)]
+def torque_messages(stamp: Time, drive_torque: FloatArray, steer_torque: FloatArray,
+                    out: list[AgvTorque] | None = None) -> list[AgvTorque]:
+    """Three ``AgvTorque`` from per-AGV arrays (3,) [N m] (``out``: see
+    :func:`setpoint_messages`)."""
+    msgs = out if out is not None else [AgvTorque() for _ in range(3)]
+    drive, steer = drive_torque.tolist(), steer_torque.tolist()
+    for i, msg in enumerate(msgs):
+        msg.header.stamp = stamp
+        msg.header.frame_id = 'world'
+        msg.agv = i + 1
+        msg.drive_torque = drive[i]
+        msg.steer_torque = steer[i]
+    return msgs
 
 
 def leg_load_messages(stamp: Time, force: FloatArray, moment: FloatArray,
                       normal_force: FloatArray, mu: FloatArray, leg_angle: FloatArray,
-                      elevation: FloatArray) -> list[LegLoad]:
-    """Three ``LegLoad`` from per-AGV arrays (force, moment (3, 3) world; the rest (3,))."""
-    out = []
-    for i in range(3):
-        msg = LegLoad()
-        msg.header = _header(stamp)
+                      elevation: FloatArray, out: list[LegLoad] | None = None) -> list[LegLoad]:
+    """Three ``LegLoad`` from per-AGV arrays (force, moment (3, 3) world; the rest (3,))
+    (``out``: see :func:`setpoint_messages`)."""
+    msgs = out if out is not None else [LegLoad() for _ in range(3)]
+    f, m, n = force.tolist(), moment.tolist(), normal_force.tolist()
+    mu_, angle, elev = mu.tolist(), leg_angle.tolist(), elevation.tolist()
+    for i, msg in enumerate(msgs):
+        msg.header.stamp = stamp
+        msg.header.frame_id = 'world'
         msg.agv = i + 1
-        msg.force = to_vector3(force[i])
-        msg.moment = to_vector3(moment[i])
-        msg.normal_force = float(normal_force[i])
-        msg.friction_required = float(mu[i])
-        msg.leg_angle = float(leg_angle[i])
-        msg.leg_elevation = float(elevation[i])
-        out.append(msg)
-    return out
+        fv, mv = msg.force, msg.moment
+        fv.x, fv.y, fv.z = f[i]
+        mv.x, mv.y, mv.z = m[i]
+        msg.normal_force = n[i]
+        msg.friction_required = mu_[i]
+        msg.leg_angle = angle[i]
+        msg.leg_elevation = elev[i]
+    return msgs
 
 
 def _header(stamp: Time) -> Header:

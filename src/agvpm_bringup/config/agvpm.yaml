@@ -65,6 +65,7 @@
     # node-specific parameters (each node reads its own)
     controller_rate_hz: 100.0     # controller: soft-stop / timeout loop [Hz]
     markers_rate_hz: 10.0         # controller: /platform/markers [Hz]
+    status_rate_hz: 50.0          # controller: /platform/status while nothing changes (0: per command) [Hz]
     driver_timeout: 0.5           # controller: report a silent AGV driver after [s]
     initial_heading_deg: 0.0      # controller: wheel heading before the drivers report [deg]
     control_rate_hz: 200.0        # agv_driver: hardware update rate [Hz]

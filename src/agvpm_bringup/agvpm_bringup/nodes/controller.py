@@ -4,8 +4,9 @@ Subscribes ``/platform/command`` (``agvpm_msgs/PlatformCommand``) and ``/platfor
 (``geometry_msgs/PoseStamped``, for pose-only sources; velocity and acceleration are
 estimated, see :mod:`agvpm_bringup.pose_filter`). For every executed command it publishes,
 per AGV i, ``/agv<i>/setpoint``, ``/agv<i>/torque`` and ``/agv<i>/leg_load`` with
-``header.stamp`` equal to the command's stamp, and ``/platform/status``; ``/diagnostics`` at
-1 Hz and ``/platform/markers`` at ``markers_rate_hz``.
+``header.stamp`` equal to the command's stamp; ``/platform/status`` at once on every
+refusal and every change of state or code, otherwise at most ``status_rate_hz``;
+``/diagnostics`` at 1 Hz and ``/platform/markers`` at ``markers_rate_hz``.
 
 A command that cannot be executed safely is refused with a reason on ``/platform/status``
 and ``/diagnostics`` (published at once when the reason changes, at most at 10 Hz); the AGVs
@@ -61,6 +62,10 @@ class Controller(Node):
             self, 'controller_rate_hz', 100.0, 'rate of the soft-stop / timeout loop [Hz]'))
         markers_rate = float(parameter(
             self, 'markers_rate_hz', 10.0, 'rate of /platform/markers [Hz]'))
+        self.status_rate = float(parameter(
+            self, 'status_rate_hz', 50.0,
+            'rate of /platform/status while nothing changes; every refusal and every change '
+            'of state or code is published at once; 0: one status per command [Hz]'))
         self.driver_timeout = float(parameter(
             self, 'driver_timeout', 0.5,
             'report an AGV driver missing after no odometry for this long [s]'))
@@ -70,6 +75,8 @@ class Controller(Node):
             'steer angle before the first command [deg]'))
         if not (self.tick_rate > 0 and markers_rate > 0 and self.driver_timeout > 0):
             raise ValueError('controller_rate_hz, markers_rate_hz, driver_timeout must be > 0')
+        if not self.status_rate >= 0:
+            raise ValueError('status_rate_hz must be >= 0')
 
         self.sup = Supervisor(self.config, self.tick_rate)
         self.sup.heading_seed = np.full(3, math.radians(self.initial_heading))
@@ -78,8 +85,16 @@ class Controller(Node):
         self.driver_fault_reported = [False] * 3
         self.last_diagnostics = -math.inf
         self.diagnostics_code: str | None = None
+        # the last /platform/status: wall time, state, code, commands rejected and received
+        self.status_published: tuple[float, int, str, int, int] | None = None
+        # messages reused from one command to the next (publishing copies them)
+        self.setpoint_msgs = [AgvSetpoint() for _ in range(3)]
+        self.torque_msgs = [AgvTorque() for _ in range(3)]
+        self.load_msgs = [LegLoad() for _ in range(3)]
 
-        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        # a second of commands at 1000 Hz: a subscriber (the recorder, a driver) starved of
+        # CPU for a moment catches up instead of losing samples
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self.setpoint_pubs = [self.create_publisher(AgvSetpoint, f'/agv{i}/setpoint', qos)
                               for i in (1, 2, 3)]
         self.torque_pubs = [self.create_publisher(AgvTorque, f'/agv{i}/torque', qos)
@@ -146,6 +161,9 @@ class Controller(Node):
     def _on_tick(self) -> None:
         now = time.monotonic()
         self._output(self.sup.tick(now), None)
+        last = self.status_published
+        if last is not None and last[4] != self.sup.received and self._status_due():
+            self._publish_status(None)  # the counters of the commands since the last one
         if self.diagnostics_code != self.sup.code and now - self.last_diagnostics >= 0.1:
             self.on_diagnostics()
 
@@ -179,23 +197,34 @@ class Controller(Node):
             setpoints = conv.setpoint_messages(stamp, int(outcome.mode), out.b, out.b_dot,
                                                out.b_ddot, out.steer_angle, out.steer_rate,
                                                out.steer_acceleration, out.drive_rate,
-                                               out.drive_acceleration)
-            torques = conv.torque_messages(stamp, out.drive_torque, out.steer_torque)
+                                               out.drive_acceleration, self.setpoint_msgs)
+            torques = conv.torque_messages(stamp, out.drive_torque, out.steer_torque,
+                                           self.torque_msgs)
             loads = conv.leg_load_messages(stamp, out.force, out.moment, out.normal_force,
-                                           out.mu, out.leg_angle, out.elevation)
+                                           out.mu, out.leg_angle, out.elevation, self.load_msgs)
             for i in range(3):
                 self.torque_pubs[i].publish(torques[i])
                 self.load_pubs[i].publish(loads[i])
             for i in range(3):
                 self.setpoint_pubs[i].publish(setpoints[i])
-        if outcome.status:
+        if outcome.status and self._status_due():
             self._publish_status(stamp)
+
+    def _status_due(self) -> bool:
+        """Whether the status after this input is published: every refusal and every change
+        of state or code at once, otherwise at most ``status_rate_hz``."""
+        last, sup = self.status_published, self.sup
+        return (self.status_rate == 0.0 or last is None
+                or (int(sup.state), sup.code, sup.rejected) != last[1:4]
+                or time.monotonic() - last[0] >= 1.0 / self.status_rate)
 
     def _publish_status(self, _stamp: object) -> None:
         sup = self.sup
         msg = MotionBaseStatus()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.state, msg.code, msg.reason = int(sup.state), sup.code, sup.reason
+        self.status_published = (time.monotonic(), msg.state, msg.code, sup.rejected,
+                                 sup.received)
         if sup.last_stamp_ns is not None:
             msg.last_command_stamp = conv.ns_to_stamp(sup.last_stamp_ns)
         msg.commands_received, msg.commands_rejected = sup.received, sup.rejected
