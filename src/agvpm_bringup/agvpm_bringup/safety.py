@@ -109,9 +109,8 @@ class ChainOutputs:
 
     def all_finite(self) -> bool:
         """True when every published number is finite."""
-        return all(bool(np.isfinite(getattr(self, f.name)).all())
-                   for f in dataclasses.fields(self)
-                   if f.name not in ('flags', 'workspace_problem'))
+        return bool(np.isfinite(np.concatenate(
+            [np.ravel(getattr(self, name)) for name in _ARRAY_FIELDS])).all())
 
     def warning(self, config: SuiteConfig, fraction: float = 0.9) -> tuple[str, str] | None:
         """``(code, reason)`` when a margin is small (above ``fraction`` of a limit)."""
@@ -125,6 +124,11 @@ class ChainOutputs:
                     f'leg elevation {math.degrees(float(np.min(self.elevation))):.1f} deg near '
                     f'the minimum {math.degrees(low):.1f} deg')
         return None
+
+
+#: the array fields of :class:`ChainOutputs` (everything published)
+_ARRAY_FIELDS = tuple(f.name for f in dataclasses.fields(ChainOutputs)
+                      if f.name not in ('flags', 'workspace_problem'))
 
 
 def fork(stepper: ChainStepper) -> ChainStepper:
@@ -187,6 +191,8 @@ def assess(out: ChainOutputs, config: SuiteConfig, actuators: bool = True
     make the motion harsher.
     """
     flags = out.flags
+    if out.workspace_problem is None and bool(flags.ok) and out.all_finite():
+        return None  # the common case, at once: no flag at all
     unreachable = np.asarray(flags.unreachable)
     if unreachable.any():
         return ('unreachable',
