@@ -128,7 +128,7 @@ def profile_controller(n: int, rate: float = 1000.0) -> dict[str, float]:
         (safety.Supervisor, 'command', '  supervisor (decisions and chain)'),
         (chain.ChainStepper, 'step', '    library chain step'),
         (safety, 'assess', '    assess'),
-        (safety, 'fork', '    fork (deepcopy of the chain state)'),
+        (safety, 'fork', '    fork (snapshot of the chain state)'),
         (safety.ChainOutputs, 'all_finite', '    all_finite'),
         (safety.SetpointLimiter, 'problem', '    limiter check'),
         (ctl.Controller, '_output', '  outputs (messages and publishing)'),

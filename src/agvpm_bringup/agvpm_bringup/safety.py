@@ -38,7 +38,6 @@ Pure numpy.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import enum
 import math
@@ -132,10 +131,14 @@ _ARRAY_FIELDS = tuple(f.name for f in dataclasses.fields(ChainOutputs)
 
 
 def fork(stepper: ChainStepper) -> ChainStepper:
-    """An independent copy of a streaming chain (its steer history), sharing the config."""
-    config = stepper.config
-    memo = {id(config): config, id(config.agv): config.agv}
-    return copy.deepcopy(stepper, memo)
+    """An independent copy of a streaming chain (its steer history), sharing the config.
+
+    Made from the stepper's immutable :meth:`~agvpm_dynamics.chain.ChainStepper.state`
+    snapshot, not by a deep copy (a few microseconds instead of about 30).
+    """
+    copy_ = ChainStepper(stepper.config)
+    copy_.restore(stepper.state())
+    return copy_
 
 
 def solve(stepper: ChainStepper, m: PlatformMotion, workspace: WorkspaceLimits) -> ChainOutputs:
