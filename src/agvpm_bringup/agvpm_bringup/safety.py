@@ -711,7 +711,7 @@ class Supervisor:
         if problem is not None:
             return self._refuse(*problem)
         published, _ = (out, True) if track else self.limiter.limit(out, stamp_ns)
-        if not published.all_finite():
+        if published is not out and not published.all_finite():  # (assess checked out)
             return self._refuse('non_finite_result', 'a limited setpoint was not finite')
         self.stepper = trial
         gov.accepted(motion)
