@@ -272,10 +272,11 @@ def main(argv: list[str] | None = None) -> int:
 
     import rclpy
     from nav_msgs.msg import Odometry
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
+    from agvpm_agv.nodes.common import make_executor
     from agvpm_msgs.msg import (AgvSetpoint, AgvTorque, LegLoad, MotionBaseStatus,
                                 PlatformCommand, TrackingError)
 
@@ -289,7 +290,7 @@ def main(argv: list[str] | None = None) -> int:
     for topic in state.topics:
         node.create_subscription(types[topic.rsplit('/', 1)[1]], topic, state.callback(topic),
                                  qos)
-    executor = SingleThreadedExecutor()
+    executor = make_executor()  # the EventsExecutor: ~40 us per message, 9 topics at 1 kHz
     executor.add_node(node)
     screen = Screen(out, in_place=tty and not args.plain and not args.once)
     status = 0
@@ -316,8 +317,7 @@ def main(argv: list[str] | None = None) -> int:
         status = 0
     finally:
         screen.close()
-        executor.shutdown(timeout_sec=1.0)
-        node.destroy_node()
+        node.destroy_node()  # (no executor.shutdown(): the EventsExecutor's blocks)
         rclpy.try_shutdown()
     return status
 
