@@ -1,13 +1,19 @@
 """Benchmark of ``agvpm record``: a 1 kHz publisher process sends the suite's per-command set
 (3 AGV setpoints + 3 torques + 3 leg loads + 1 status + 1 platform command = 11 messages per
-tick) for ~20 s to the recorder process; prints messages/s written and drops (published vs
-recorded, per topic, from the publisher's own counts and the finished bag).
+tick) for ~20 s to the recorder process; prints messages/s written, the recorder's CPU (per
+message and per thread) and drops (published vs recorded, per topic, from the publisher's own
+counts and the finished bag, with the runs of missing sequence numbers).
 
 Run: ``source env.sh && python bench/bench_recorder.py [--duration 20] [--rate 1000]
-[--reference]``. ``--reference`` adds a minimal subscriber process (takes the raw messages,
+[--depth 100] [--queue-depth N] [--stall S [--stall-at T]] [--reference]``. ``--depth`` is the
+publishers' history depth (the suite's publishers use 100), ``--queue-depth`` the recorder's
+subscription depth. ``--stall`` stops the recorder process (SIGSTOP, every thread) for S
+seconds: the worst case of a CPU stall, which only a publisher history of more than S x rate
+messages survives. ``--reference`` adds a minimal subscriber process (takes the raw messages,
 writes nothing) that tells a loss upstream of the recorder (publisher, transport, a starved
 machine) from one in the recorder: a sequence number both miss never reached either process.
-Exit status 1 when the recorder dropped anything.
+The publisher waits (up to 10 s) until its tail is acknowledged before it leaves. Exit status
+1 when the recorder dropped anything.
 """
 
 from __future__ import annotations

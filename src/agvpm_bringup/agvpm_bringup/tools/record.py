@@ -28,6 +28,7 @@ send time), else the receive time.
 from __future__ import annotations
 
 import argparse
+import collections
 import dataclasses
 import datetime
 import math
@@ -71,6 +72,9 @@ WAIT_TIMEOUT_NS = 100_000_000  # longest wait for messages before chunk and sign
 SUBSCRIPTION_DEPTH = 5000
 PASS_PERIOD = 0.005  # s, shortest time between passes: messages are taken in batches
 TICK_EVERY = 512  # messages written between chunk-age checks within one pass
+WRITE_SLICE = 0.02  # s, longest writing between two takes while a backlog is written
+# Messages taken but not yet written, at most: ~20 s of the suite at 1 kHz, ~100 MB.
+MAX_BACKLOG = 250_000
 FINISH_TIMEOUT = 10.0  # s, longest time spent writing the queued messages after a stop
 FINISH_IDLE_NS = 50_000_000  # a stop's final drain ends after this long without a message...
 # ... or, within REPAIR_WINDOW [s] of a stall (the process did not run for STALL_GAP [s]), this
@@ -118,14 +122,20 @@ class Recorder:
 
     The messages are taken straight from the subscriptions (``take_message`` in a loop until
     each is empty, the mechanism of ``rclpy.wait_for_message``) instead of through an rclpy
-    executor, whose per-message dispatch (a Python task and callback per message) cost about
-    twice the CPU of this loop in a 1 kHz x 11 topic trial. A pass takes everything queued,
-    sorts it by receive time and writes it; the wait set is used only when a pass found
-    nothing, and the main loop leaves at least ``PASS_PERIOD`` between busy passes, so the
-    fixed cost of a pass is shared by tens of messages. The DDS threads receive and
-    acknowledge meanwhile into the deep subscription histories (``SUBSCRIPTION_DEPTH``),
-    which is what carries the recorder through a CPU stall: only a stall of the whole process,
-    DDS threads included, longer than the publisher's own history loses messages.
+    executor, whose per-message dispatch (a Python task and callback per message) cost several
+    times the CPU of this loop in ``bench/bench_recorder.py`` (1 kHz x 11 topics). A pass
+    takes everything queued (about 6 us a message), sorts it by receive time onto an
+    in-memory backlog, and then writes from the backlog for at most ``WRITE_SLICE`` (writing
+    costs two to three times what taking does); the wait set is used only when there is
+    nothing to take or write, and the main loop leaves at least ``PASS_PERIOD`` between busy
+    passes, so the fixed cost of a pass is shared by tens of messages.
+
+    What a starved recorder falls behind by is therefore held, taken and acknowledged, in its
+    own memory (up to ``MAX_BACKLOG`` messages) rather than in the DDS histories, which Fast
+    DDS caps at 5000 samples per subscription: the subscriptions only have to hold what
+    arrives between two takes. The DDS threads receive and acknowledge meanwhile; only a stall
+    of the whole process, DDS threads included, that outlasts a publisher's own history loses
+    messages.
 
     Parameters
     ----------
@@ -149,6 +159,9 @@ class Recorder:
         self.skipped: set[str] = set()
         self._wait_set: Any = None
         self._takers: list[tuple[Any, Any, int, bool]] = []
+        # Taken, not yet written: (log time, topic id, data, publish time, sequence).
+        self.backlog: collections.deque[tuple[int, int, bytes, int, int]] = collections.deque()
+        self.max_backlog = MAX_BACKLOG
         self.stall_watch: StallWatch | None = None
         self._header = struct.Struct('<iI')
         self._header_be = struct.Struct('>iI')
@@ -199,9 +212,11 @@ class Recorder:
         self._wait_set = None
         log.info(f'recording {name} [{type_name}]')
 
-    def _take_all(self, now: int) -> list[tuple[int, int, bytes, int, int]]:
-        """Everything the subscriptions hold, as ``(log time, topic id, data, publish time,
-        sequence)`` sorted by log time."""
+    def _take_all(self, now: int) -> int:
+        """Move everything the subscriptions hold to the backlog, as ``(log time, topic id,
+        data, publish time, sequence)`` sorted by log time; returns how many."""
+        if len(self.backlog) >= self.max_backlog:
+            return 0  # let the subscription histories fill (and then push back) instead
         batch: list[tuple[int, int, bytes, int, int]] = []
         append = batch.append
         header, header_be = self._header.unpack_from, self._header_be.unpack_from
@@ -217,11 +232,28 @@ class Recorder:
                 append((log_time, topic_id, data, stamp or info['source_timestamp'] or log_time,
                         info['publication_sequence_number']))
         batch.sort(key=_first)
-        return batch
+        self.backlog.extend(batch)
+        return len(batch)
 
-    def drain(self, timeout_ns: int = WAIT_TIMEOUT_NS) -> int:
-        """Write every message the subscriptions hold; when there is none, wait up to
-        ``timeout_ns`` for one first. Returns how many were written."""
+    def _write(self, budget: float) -> int:
+        """Write from the backlog, oldest first, for about ``budget`` [s]; returns how many."""
+        backlog, write, tick = self.backlog, self.writer.write, self.writer.tick
+        deadline = time.monotonic() + budget
+        n = 0
+        while backlog:
+            log_time, topic_id, data, publish_time, sequence = backlog.popleft()
+            write(topic_id, log_time, publish_time, data, sequence)
+            n += 1
+            if not n % TICK_EVERY:
+                tick()  # a long backlog takes a while: chunks still close in time
+                if time.monotonic() >= deadline:
+                    break
+        return n
+
+    def drain(self, timeout_ns: int = WAIT_TIMEOUT_NS, budget: float = WRITE_SLICE) -> int:
+        """One pass: take every message the subscriptions hold (when there is none and no
+        backlog, wait up to ``timeout_ns`` for one first), then write from the backlog for
+        about ``budget`` [s]. Returns how many were written."""
         if not self.recorded:
             time.sleep(timeout_ns * 1e-9)
             return 0
@@ -230,25 +262,19 @@ class Recorder:
                                             self.node.context.handle)
             self._takers = [(r.subscription.handle.take_message, r.cls, r.topic_id,
                              r.has_header) for r in self.recorded]
-        batch = self._take_all(time.time_ns())
-        if not batch and timeout_ns > 0:
+        if not self._take_all(time.time_ns()) and not self.backlog and timeout_ns > 0:
             ws = self._wait_set
             ws.clear_entities()
             for rec in self.recorded:
                 ws.add_subscription(rec.subscription.handle)
             ws.wait(timeout_ns)
-            batch = self._take_all(time.time_ns())
-        write, tick = self.writer.write, self.writer.tick
-        for i, (log_time, topic_id, data, publish_time, sequence) in enumerate(batch, 1):
-            write(topic_id, log_time, publish_time, data, sequence)
-            if not i % TICK_EVERY:
-                tick()  # a backlog after a stall takes a while: chunks still close in time
-        return len(batch)
+            self._take_all(time.time_ns())
+        return self._write(budget)
 
     def finish(self, timeout: float = FINISH_TIMEOUT) -> int:
-        """Write what is still queued (the backlog of a stall, the last messages before a
-        stop), waiting for more while it keeps coming (and, shortly after a stall, for the
-        publishers' repairs), at most ``timeout`` [s]."""
+        """Write the backlog and what is still queued (the last messages before a stop),
+        waiting for more while it keeps coming (and, shortly after a stall, for the
+        publishers' repairs), at most ``timeout`` [s]; returns how many were written."""
         start = time.monotonic()
         deadline = start + timeout
         stalled = self.stall_watch is not None and \
@@ -256,11 +282,14 @@ class Recorder:
         idle_ns = REPAIR_IDLE_NS if stalled else FINISH_IDLE_NS
         total = 0
         while time.monotonic() < deadline:
-            n = self.drain(idle_ns)
+            n = self.drain(idle_ns, max(0.0, deadline - time.monotonic()))
             self.writer.tick()
             total += n
             if not n:
                 break
+        if self.backlog:
+            self.node.get_logger().error(
+                f'stopped with {len(self.backlog)} messages not written (no time left)')
         return total
 
 
@@ -362,7 +391,7 @@ def main(argv: list[str] | None = None) -> int:
             if started >= next_discovery:
                 recorder.discover()
                 next_discovery = time.monotonic() + DISCOVERY_PERIOD
-            if recorder.drain():
+            if recorder.drain() and not recorder.backlog:
                 # Busy: let messages gather for a few ms, so that the cost of a pass is
                 # shared by many (the subscriptions' histories hold them meanwhile).
                 time.sleep(max(0.0, started + PASS_PERIOD - time.monotonic()))
