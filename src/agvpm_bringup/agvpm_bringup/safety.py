@@ -340,6 +340,12 @@ def _approach(err: FloatArray, limit: float, dt: float) -> FloatArray:
     return np.sign(err) * np.minimum(rate, e / dt)
 
 
+#: the checks of :meth:`SetpointLimiter.problem`, in their order of precedence
+_LIMITER_CHECKS = ('steer rate', 'steer rate change', 'heading change', 'drive rate',
+                   'drive acceleration', 'drive acceleration change', 'drive rate change',
+                   'position change')
+
+
 class SetpointLimiter:
     """The final per-AGV stage of the setpoint stream (see the module docstring).
 
@@ -383,45 +389,50 @@ class SetpointLimiter:
         if not dt > 0.0:
             return ('setpoint_jump', f'setpoint stamp {stamp_ns * 1e-9:.9f} s not after the '
                     f'last {prev.stamp_ns * 1e-9:.9f} s')
+        # per AGV on Python floats (IEEE doubles, the same operations in the same order as
+        # array code would do them: about 6 us instead of 35 us of small-array numpy calls)
         a_s, j_d = lim.max_steer_acceleration, lim.max_drive_jerk
-        d_rate = out.steer_rate - prev.steer_rate
-        d_acc = out.drive_acceleration - prev.drive_acceleration
-        heading_off = out.steer_angle - prev.steer_angle - 0.5 * dt * (out.steer_rate
-                                                                       + prev.steer_rate)
-        drive_off = out.drive_rate - prev.drive_rate - 0.5 * dt * (out.drive_acceleration
-                                                                   + prev.drive_acceleration)
-        b_off = out.b - prev.b - 0.5 * dt * (out.b_dot + prev.b_dot)
-        heading_bad = np.abs(heading_off) > reach_bound(a_s, dt, d_rate) + eps * (
-            1 + np.abs(out.steer_angle))
-        drive_bad = np.abs(drive_off) > reach_bound(j_d, dt, d_acc) + eps * (
-            1 + np.abs(out.drive_rate))
-        if presteer:
-            # after a setpoint at rest the heading may step; the drive rate, the projection
-            # of a velocity below the hold speed on the heading left behind, then only has
-            # to start from rest
-            presteering = (np.abs(prev.drive_rate) * lim.wheel_radius < lim.rest_speed) & (
-                prev.steer_rate == 0.0)
-            heading_bad &= ~presteering
-            starting = np.abs(out.drive_rate) * lim.wheel_radius <= (
-                lim.rest_speed + lim.max_acceleration * dt) * (1 + eps)
-            drive_bad &= ~(presteering & starting)
-        checks = [
-            ('steer rate', np.abs(out.steer_rate) > lim.max_steer_rate * (1 + eps) + eps),
-            ('steer rate change', np.abs(d_rate) > a_s * dt * (1 + eps) + eps),
-            ('heading change', heading_bad),
-            ('drive rate', np.abs(out.drive_rate) > lim.max_drive_rate * (1 + eps) + eps),
-            ('drive acceleration', np.abs(out.drive_acceleration)
-             > lim.max_drive_acceleration * (1 + eps) + eps),
-            ('drive acceleration change', np.abs(d_acc) > j_d * dt * (1 + eps) + eps),
-            ('drive rate change', drive_bad),
-            ('position change', np.sqrt(np.sum(b_off[:, :2] ** 2, axis=-1))
-             > 0.25 * lim.max_acceleration * dt * dt + eps),
-        ]
-        for what, bad in checks:
-            if bad.any():
+        r, rest = lim.wheel_radius, lim.rest_speed
+        max_sr, max_dr = lim.max_steer_rate, lim.max_drive_rate
+        max_da, max_pos = lim.max_drive_acceleration, 0.25 * lim.max_acceleration * dt * dt
+        start_speed = (rest + lim.max_acceleration * dt) * (1 + eps)
+        a_s_dt, j_d_dt = a_s * dt * (1 + eps) + eps, j_d * dt * (1 + eps) + eps
+        rb_s, rb_d = a_s * a_s * dt * dt, j_d * j_d * dt * dt
+        bad: list[list[int]] = [[] for _ in _LIMITER_CHECKS]
+        for i, (sa, sr, dr, da, b, bd, psa, psr, pdr, pda, pb, pbd) in enumerate(zip(
+                out.steer_angle.tolist(), out.steer_rate.tolist(), out.drive_rate.tolist(),
+                out.drive_acceleration.tolist(), out.b.tolist(), out.b_dot.tolist(),
+                prev.steer_angle.tolist(), prev.steer_rate.tolist(), prev.drive_rate.tolist(),
+                prev.drive_acceleration.tolist(), prev.b.tolist(), prev.b_dot.tolist(),
+                strict=True),
+                start=1):
+            d_rate, d_acc = sr - psr, da - pda
+            heading_off = sa - psa - 0.5 * dt * (sr + psr)
+            drive_off = dr - pdr - 0.5 * dt * (da + pda)
+            heading_bad = abs(heading_off) > (rb_s - d_rate * d_rate) / (4.0 * a_s) + eps * (
+                1 + abs(sa))
+            drive_bad = abs(drive_off) > (rb_d - d_acc * d_acc) / (4.0 * j_d) + eps * (
+                1 + abs(dr))
+            if presteer and abs(pdr) * r < rest and psr == 0.0:
+                # after a setpoint at rest the heading may step; the drive rate, the
+                # projection of a velocity below the hold speed on the heading left behind,
+                # then only has to start from rest
+                heading_bad = False
+                drive_bad = drive_bad and not abs(dr) * r <= start_speed
+            off_x = b[0] - pb[0] - 0.5 * dt * (bd[0] + pbd[0])
+            off_y = b[1] - pb[1] - 0.5 * dt * (bd[1] + pbd[1])
+            for k, violated in enumerate((
+                    abs(sr) > max_sr * (1 + eps) + eps, abs(d_rate) > a_s_dt, heading_bad,
+                    abs(dr) > max_dr * (1 + eps) + eps, abs(da) > max_da * (1 + eps) + eps,
+                    abs(d_acc) > j_d_dt, drive_bad,
+                    math.sqrt(off_x * off_x + off_y * off_y) > max_pos + eps)):
+                if violated:
+                    bad[k].append(i)
+        for what, agvs in zip(_LIMITER_CHECKS, bad, strict=True):
+            if agvs:
                 return ('setpoint_jump',
-                        f'AGV(s) {_legs(bad)}: the {what} from the last setpoint '
-                        f'{dt * 1e3:.1f} ms before exceeds the AGV limits')
+                        f'AGV(s) {", ".join(map(str, agvs))}: the {what} from the last '
+                        f'setpoint {dt * 1e3:.1f} ms before exceeds the AGV limits')
         return None
 
     def limit(self, out: ChainOutputs, stamp_ns: int) -> tuple[ChainOutputs, bool]:
