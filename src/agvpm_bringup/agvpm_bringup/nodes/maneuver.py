@@ -304,7 +304,7 @@ class ManeuverPublisher(Node):
             f'{self.maneuver} x{self.repeat}: {len(t)} commands over {t[-1] - t[0]:.3f} s at '
             f'{self.rate_hz:g} Hz; mechanism {mech.layout} from {source}')
         self.pub = self.create_publisher(PlatformCommand, TOPIC, QoSProfile(
-            depth=100, reliability=ReliabilityPolicy.RELIABLE))
+            depth=1000, reliability=ReliabilityPolicy.RELIABLE))
 
     def run(self, executor: SingleThreadedExecutor) -> int:
         """Wait for a subscriber, then publish every command at its time; the exit status."""

@@ -43,7 +43,7 @@ class Observer(Node):
         if not self.rate > 0:
             raise ValueError('observer_rate_hz must be > 0')
         self.odom: list[tuple[int, np.ndarray, np.ndarray] | None] = [None, None, None]
-        self.commands: deque[tuple[int, np.ndarray, np.ndarray]] = deque(maxlen=2000)
+        self.commands: deque[tuple[int, PlatformCommand]] = deque(maxlen=2000)
         self.q_guess: np.ndarray | None = None
         self.R_guess: np.ndarray | None = None
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
@@ -60,32 +60,49 @@ class Observer(Node):
                         conv.vec(msg.twist.twist.linear))
 
     def on_command(self, msg: PlatformCommand) -> None:
-        stamp_ns, q, quat, _ = conv.command_arrays(msg)
-        if not (np.isfinite(q).all() and np.isfinite(quat).all()) or np.linalg.norm(quat) < 0.5:
-            return
+        # kept as it came: converted only where the 50 Hz comparison needs it (at 1 kHz
+        # commands this callback is most of the observer's work)
+        stamp_ns = conv.stamp_to_ns(msg.header.stamp)
         if self.commands and stamp_ns <= self.commands[-1][0]:
             return
-        R = quat_to_matrix(normalize_quat(quat))
-        self.commands.append((stamp_ns, q, R))
-        if self.q_guess is None:
-            self.q_guess, self.R_guess = q, R
+        self.commands.append((stamp_ns, msg))
+
+    @staticmethod
+    def _pose(msg: PlatformCommand) -> tuple[np.ndarray, np.ndarray] | None:
+        """A command's pose (q, R), None when it is not a valid one."""
+        _, q, quat, _ = conv.command_arrays(msg)
+        if not (np.isfinite(q).all() and np.isfinite(quat).all()) or np.linalg.norm(quat) < 0.5:
+            return None
+        return q, quat_to_matrix(normalize_quat(quat))
 
     def _command_at(self, t_ns: int) -> tuple[np.ndarray, np.ndarray] | None:
-        """The command interpolated at t_ns (None outside the buffered stream)."""
+        """The command interpolated at t_ns (None outside the buffered stream, or next to an
+        invalid command)."""
         if not self.commands:
             return None
         stamps = [c[0] for c in self.commands]
         j = bisect.bisect_left(stamps, t_ns)
         if j == 0:
-            return None if t_ns < stamps[0] else self.commands[0][1:]
+            return None if t_ns < stamps[0] else self._pose(self.commands[0][1])
         if j == len(stamps):
-            return self.commands[-1][1:] if t_ns - stamps[-1] < 1e9 else None
-        (t0, q0, R0), (t1, q1, R1) = self.commands[j - 1], self.commands[j]
+            return self._pose(self.commands[-1][1]) if t_ns - stamps[-1] < 1e9 else None
+        (t0, m0), (t1, m1) = self.commands[j - 1], self.commands[j]
+        p0, p1 = self._pose(m0), self._pose(m1)
+        if p0 is None or p1 is None:
+            return None
+        (q0, R0), (q1, R1) = p0, p1
         s = (t_ns - t0) / (t1 - t0)
         return q0 + s * (q1 - q0), rotvec_to_matrix(s * matrix_to_rotvec(R1 @ R0.T)) @ R0
 
     def on_timer(self) -> None:
-        if any(o is None for o in self.odom) or self.q_guess is None:
+        if self.q_guess is None:
+            # FK's first initial guess: the newest valid command
+            first = next((p for p in map(self._pose, (m for _, m in reversed(self.commands)))
+                          if p is not None), None)
+            if first is None:
+                return
+            self.q_guess, self.R_guess = first
+        if any(o is None for o in self.odom):
             return
         # the three odometries are from different instants: bring them to the newest one
         # with their own velocities (the AGV body frame is parallel to world)
