@@ -277,7 +277,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f'recorder:  {total_rec} messages written over {span:.2f} s '
           f'({total_rec / span if span else 0:.0f}/s), file {size / 1e6:.2f} MB, '
           f'CPU {cpu:.2f} s ({100 * cpu / max(span, 1e-9):.0f}% of one core over the run, '
-          f'{1e6 * cpu / max(total_rec, 1):.1f} us per message), '
+          f'{1e6 * cpu / max(total_rec, 1):.1f} us per message), peak RSS '
+          f'{usage.ru_maxrss / 1024:.0f} MiB, '
           f'exit {rec_rc}')
     print('recorder threads (CPU s): ' + ', '.join(
         f'{name} {t:.2f}' for name, t in sorted(threads.items(), key=lambda kv: -kv[1])))
