@@ -1,5 +1,10 @@
 """Helpers for the agvpm system tests: an isolated ROS domain per test run and managed
-subprocesses that are always cleaned up."""
+subprocesses that are always cleaned up.
+
+The test process and every process it starts use the DDS transport ``agvpm launch`` gives
+the suite (:func:`agvpm_bringup.tools.launch.dds_environment`): UDP on the loopback interface
+only, without Fast DDS's shared memory, unless ``AGVPM_DDS_TRANSPORT=shm``.
+"""
 
 from __future__ import annotations
 
@@ -10,13 +15,23 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Mapping
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 # One ROS domain per pytest run (two runs on one machine never hear each other), and only
-# loopback discovery.
+# loopback discovery; the suite's DDS transport (set before any participant of this process
+# exists: Fast DDS reads its profile once per process).
 os.environ.setdefault('ROS_DOMAIN_ID', str(1 + (os.getpid() % 200)))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+
+
+def _dds_environment(env: Mapping[str, str]) -> dict[str, str]:
+    from agvpm_bringup.tools.launch import dds_environment
+    return dds_environment(env)[0]
+
+
+os.environ.update(_dds_environment(os.environ))
 
 
 class Procs:
@@ -37,6 +52,10 @@ class Procs:
             log = self.tmp / f'{len(self.procs)}_{pathlib.Path(args[-1]).name[:40]}.log'
             kw['stdout'] = open(log, 'w')  # noqa: SIM115 -- closed with the process
         kw.setdefault('stderr', subprocess.STDOUT)
+        if kw.get('env') is not None:
+            # an environment of the caller's, e.g. a copy of this one with other transport or
+            # discovery settings: the suite's DDS transport derived again for it
+            kw['env'] = _dds_environment(kw['env'])  # type: ignore[arg-type]
         proc = subprocess.Popen(args, text=True, start_new_session=True, **kw)  # type: ignore[call-overload]
         self.procs.append(proc)
         if log is not None:

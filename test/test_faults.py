@@ -26,8 +26,15 @@ exchanging data with the killed one over Fast DDS's shared-memory transport, for
 of 16 recorder kills and 2 of 8 driver kills in trials), and then the AGVs that were not hit
 stop on their 0.5 s setpoint timeout. With UDP as the only transport no such stall was seen
 (0 of 6 recorder kills in a network namespace of their own; 0 of 6 on the loopback interface
-with a UDP-only Fast DDS profile, where this whole scenario passed too). That check is an
-expected failure (``test_no_other_agv_stops_during_a_fault``).
+with a UDP-only Fast DDS profile). The suite and these tests therefore run with the
+launcher's default DDS transport, UDP on the loopback interface without shared memory
+(``agvpm_bringup/config/fastdds_udp_loopback.xml``, see ``agvpm_testing``);
+``AGVPM_DDS_TRANSPORT=shm`` runs the scenario on shared memory again. Measured so (two
+scenarios at load 5-8 on the two cores): no stall of seconds, the largest pause of another
+process's stream 1.05 s at the probe and 0.65 s at the recorder; but a pause of 0.5-0.65 s
+of every stream when a killed process is started again (a new Python process takes most of
+a core for a second) still trips the drivers' 0.5 s watchdog now and then (1 of 5 faults in
+each scenario): ``test_no_other_agv_stops_during_a_fault`` stays an expected failure.
 """
 
 from __future__ import annotations
@@ -56,7 +63,6 @@ COMMAND = '/platform/command'
 DRIVERS = tuple(f'agv{i}' for i in AGVS)
 RESPAWN_DELAY = 0.3  # s, first restart delay given to the launcher
 REPORT_WITHIN = 1.0  # s, a fault must be on /diagnostics (or /rosout) within this
-DIAG_PERIOD = 1.0  # s, period of the drivers' /diagnostics (a 1 Hz timer, nothing else)
 SETPOINT_TIMEOUT = 0.5  # s, the drivers' setpoint_timeout of the parameter file
 CHUNK_INTERVAL = 0.5  # s, the recorder's default chunk interval
 RECORDER_WAIT = 0.1  # s, the recorder's longest wait between chunk checks
@@ -503,16 +509,14 @@ def test_faults_are_reported_within_one_second(scenario: Scenario) -> None:
     ctrl = scenario.faults['controller']
     if not ctrl.logged <= REPORT_WITHIN:
         problems.append(f'controller killed: the drivers logged it after {ctrl.logged:.2f} s')
-    # the drivers' /diagnostics follow on the next tick of their 1 Hz diagnostics timer
-    if not ctrl.reported <= SETPOINT_TIMEOUT + DIAG_PERIOD + 0.3:
-        problems.append(f'controller killed: driver WARN after {ctrl.reported:.2f} s')
     assert not problems, '\n'.join(problems)
 
 
-@pytest.mark.xfail(strict=False, reason='the drivers publish /diagnostics on a 1 Hz timer only: '
-                   'their setpoint-timeout WARN comes 0.5-1.5 s after the controller died')
 def test_controller_fault_is_on_diagnostics_within_one_second(scenario: Scenario) -> None:
-    assert scenario.faults['controller'].reported <= REPORT_WITHIN
+    # each driver publishes its WARN at once when its setpoint watchdog fires (0.5 s after
+    # the last setpoint), not on its 1 Hz diagnostics timer: the slowest of the three counts
+    ctrl = scenario.faults['controller']
+    assert SETPOINT_TIMEOUT - 0.05 <= ctrl.reported <= REPORT_WITHIN, ctrl.notes
 
 
 def test_killed_processes_restart_and_resume(scenario: Scenario) -> None:
@@ -536,8 +540,10 @@ def test_the_others_keep_running(scenario: Scenario) -> None:
     assert not problems, '\n'.join(problems)
 
 
-@pytest.mark.xfail(strict=False, reason="Fast DDS shared memory: a SIGKILLed peer sometimes "
-                   "stalls the other processes' publishers for 1.5-3 s (see the module)")
+@pytest.mark.xfail(strict=False, reason='on two loaded cores, the restart of a killed process '
+                   'starves the others for 0.5-0.65 s now and then (the 0.5 s setpoint watchdog '
+                   'then stops an AGV); the seconds-long stall of Fast DDS shared memory is gone '
+                   'with the UDP transport (see the module)')
 def test_no_other_agv_stops_during_a_fault(scenario: Scenario) -> None:
     problems = []
     for f in scenario.faults.values():

@@ -20,6 +20,17 @@ directory that holds a bag already, and the bag of a recorder that was killed is
 is, to be repaired with ``agvpm bag recover <run_dir>/bag``. (In a ``--table`` file, the
 entry key ``"output_dir"`` names the word of ``cmd`` that is replaced so on a restart.)
 
+DDS transport (``--dds-transport``, default ``$AGVPM_DDS_TRANSPORT`` or ``udp``): with
+``udp``, when the processes would run with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and no
+static peer but this machine (env.sh's default), they get the shipped Fast DDS profile
+``share/agvpm_bringup/config/fastdds_udp_loopback.xml``: UDP on the loopback interface only,
+no shared memory, no data sharing. (A SIGKILLed process sometimes stalls its peers on Fast
+DDS's shared-memory transport for seconds, long enough for the drivers' setpoint watchdog to
+stop the AGVs; see :func:`dds_environment`.) ``shm`` keeps Fast DDS's defaults. An
+environment that already chooses the transport (``FASTRTPS_DEFAULT_PROFILES_FILE``,
+``FASTDDS_DEFAULT_PROFILES_FILE``, ``FASTDDS_BUILTIN_TRANSPORTS``), another discovery range
+or static peers on other machines, or another RMW is left as it is.
+
 The launcher is plain process management: it does not import rclpy. Children run in their
 own process groups (a signal reaches a child's own subprocesses too) and, on Linux, receive
 SIGTERM if the launcher itself dies.
@@ -115,6 +126,99 @@ def default_params_file() -> pathlib.Path:
     from ament_index_python.packages import get_package_share_directory
 
     return pathlib.Path(get_package_share_directory(PACKAGE)) / 'config' / 'agvpm.yaml'
+
+
+#: the Fast DDS profile of the suite on one machine, in ``share/agvpm_bringup/config``
+FASTDDS_PROFILE = 'fastdds_udp_loopback.xml'
+#: environment variable with the default of ``--dds-transport`` (``udp`` or ``shm``)
+DDS_TRANSPORT_ENV = 'AGVPM_DDS_TRANSPORT'
+DDS_TRANSPORTS = ('udp', 'shm')
+_PROFILE_VARS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+_LOOPBACK_PEERS = ('127.0.0.1', 'localhost')
+
+
+def fastdds_profile_file() -> pathlib.Path:
+    """The installed ``share/agvpm_bringup/config/fastdds_udp_loopback.xml``."""
+    return default_params_file().with_name(FASTDDS_PROFILE)
+
+
+def _peers(env: Mapping[str, str]) -> list[str]:
+    return [p.strip() for p in env.get('ROS_STATIC_PEERS', '').split(';') if p.strip()]
+
+
+def dds_environment(env: Mapping[str, str], transport: str | None = None,
+                    profile: str | os.PathLike[str] | None = None) -> tuple[dict[str, str], str]:
+    """The environment of the suite's processes for a DDS transport, and what was chosen.
+
+    ``transport`` ``udp`` (default: ``env[AGVPM_DDS_TRANSPORT]``, else ``udp``): for
+    rmw_fastrtps_cpp with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, no static peer but
+    this machine and no transport chosen in the environment, the Fast DDS profile
+    ``profile`` (default :func:`fastdds_profile_file`): UDPv4 on 127.0.0.1 only, without
+    shared memory or data sharing. rmw_fastrtps_cpp replaces a profile's transports by its
+    own (UDP and shared memory) for the LOCALHOST range, so the range becomes ``SUBNET``
+    with ``ROS_STATIC_PEERS=127.0.0.1``; the profile's interface whitelist keeps discovery
+    and data on the loopback interface, as LOCALHOST did. ``shm``: Fast DDS's defaults.
+
+    Anything else is left alone: another RMW, another range, static peers on other
+    machines (a multi-machine setup, docs/multihost.md), ``FASTDDS_BUILTIN_TRANSPORTS`` or a
+    profile file of the user's. An environment made by this function (an agvpm process
+    started from another, or from the system tests) is recognised: kept when nothing else
+    changed, otherwise re-derived as if it still had ``LOCALHOST`` (it is marked by
+    ``AGVPM_DDS_PROFILE``, the profile it set).
+
+    Parameters
+    ----------
+    env : mapping
+        The environment the processes would get.
+    transport : str or None
+        ``udp`` or ``shm``; None: ``env[AGVPM_DDS_TRANSPORT]`` or ``udp``.
+    profile : path or None
+        The profile of ``udp``.
+
+    Returns
+    -------
+    env : dict
+        The environment to start the processes with.
+    description : str
+        One line for the launcher's log.
+    """
+    out = dict(env)
+    transport = (transport or out.get(DDS_TRANSPORT_ENV) or 'udp').strip().lower()
+    if transport not in DDS_TRANSPORTS:
+        raise ValueError(f'the DDS transport must be one of {", ".join(DDS_TRANSPORTS)}, '
+                         f'not {transport!r}')
+    own = os.fspath(profile) if profile is not None else None
+    inherited = out.get(_PROFILE_VARS[0])
+    if inherited is not None and pathlib.Path(inherited).name == FASTDDS_PROFILE \
+            and out.get('AGVPM_DDS_PROFILE') == inherited:
+        # made by this function before: undone, then derived again from what else is set
+        consistent = (out.get('ROS_AUTOMATIC_DISCOVERY_RANGE') == 'SUBNET'
+                      and _peers(out) == ['127.0.0.1'] and transport == 'udp'
+                      and 'FASTDDS_BUILTIN_TRANSPORTS' not in out
+                      and (own is None or own == inherited))
+        if consistent:
+            return out, f'UDP on the loopback interface only (Fast DDS profile {inherited})'
+        for key in (_PROFILE_VARS[0], 'AGVPM_DDS_PROFILE'):
+            out.pop(key, None)
+        if out.get('ROS_AUTOMATIC_DISCOVERY_RANGE') == 'SUBNET' and _peers(out) == ['127.0.0.1']:
+            out['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+            out.pop('ROS_STATIC_PEERS')
+    defaults = 'Fast DDS defaults (shared memory between the processes of this machine)'
+    if transport == 'shm':
+        return out, defaults
+    rmw = out.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+    if rmw != 'rmw_fastrtps_cpp':
+        return out, f'{rmw}: its own transport defaults'
+    chosen = [k for k in (*_PROFILE_VARS, 'FASTDDS_BUILTIN_TRANSPORTS') if out.get(k)]
+    if chosen:
+        return out, f'as the environment chooses ({", ".join(chosen)})'
+    if out.get('ROS_AUTOMATIC_DISCOVERY_RANGE', '').upper() != 'LOCALHOST' or \
+            any(p not in _LOOPBACK_PEERS for p in _peers(out)):
+        return out, defaults + ', for discovery beyond this machine'
+    path = own if own is not None else os.fspath(fastdds_profile_file())
+    out.update({_PROFILE_VARS[0]: path, 'AGVPM_DDS_PROFILE': path,
+                'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET', 'ROS_STATIC_PEERS': '127.0.0.1'})
+    return out, f'UDP on the loopback interface only (Fast DDS profile {path})'
 
 
 def utc_run_dir(runs_dir: str | os.PathLike[str], now: datetime.datetime | None = None
@@ -565,6 +669,11 @@ def main(argv: list[str] | None = None) -> int:
                         help='process table replacing the built-in one (list of {"name", '
                              '"cmd", "may_finish", "stop_last", "env"}; {python}, {params} '
                              'and {run_dir} are substituted)')
+    parser.add_argument('--dds-transport', choices=DDS_TRANSPORTS,
+                        default=os.environ.get(DDS_TRANSPORT_ENV) or 'udp',
+                        help='udp: on this machine only (LOCALHOST), UDP on the loopback '
+                             'interface without shared memory (the shipped Fast DDS profile); '
+                             f'shm: Fast DDS defaults (default: ${DDS_TRANSPORT_ENV} or udp)')
     parser.add_argument('--dry-run', action='store_true',
                         help='print the commands and exit')
     args = parser.parse_args(argv)
@@ -625,7 +734,10 @@ def main(argv: list[str] | None = None) -> int:
                     '(make setup) and env.sh sourced?')
 
     colour = _use_colour(args.color, out)
-    env = dict(os.environ)
+    try:
+        env, dds = dds_environment(os.environ, args.dds_transport)
+    except (OSError, ValueError, LookupError) as exc:
+        return fail(f'--dds-transport {args.dds_transport}: {exc}')
     env['PYTHONUNBUFFERED'] = '1'
     env.setdefault('RCUTILS_COLORIZED_OUTPUT', '1' if colour else '0')
     if args.domain_id is not None:
@@ -639,6 +751,7 @@ def main(argv: list[str] | None = None) -> int:
         launcher.log(f'warning: {w}')
     launcher.log(f'params {params}; ROS_DOMAIN_ID {env.get("ROS_DOMAIN_ID", "0 (unset)")}'
                  + (f'; recording into {run_dir}' if RECORDER in names else ''))
+    launcher.log(f'DDS transport: {dds}')
     for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(signum, launcher.request_stop)
     return launcher.run()
