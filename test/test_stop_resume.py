@@ -136,7 +136,13 @@ def runs(tmp_path_factory):  # type: ignore[no-untyped-def]
             out['service']['attempt'] = attempt
             codes = [c for _, c, _, _, _ in out['service']['statuses']]
             stop = codes.index('stop_requested') if 'stop_requested' in codes else -1
+            # the stop must land while the base tracks the stream: not braking on a timeout,
+            # and not still blending into a stream whose start the controller missed (heard
+            # first when already moving, it blends in from rest, and the blend, catching up,
+            # runs faster than the stream: the brake then starts from the blend, not from
+            # the command)
             if stop > 0 and 'command_timeout' not in codes[:stop] and \
+                    codes[stop - 1] != 'blending' and \
                     codes[stop:][:4] == ['stop_requested', 'resume_requested', 'blending', '']:
                 break  # else a load spike (a stall of the test's publisher): once more
             bench.wait_for(lambda: _settled(bench), 10.0)
@@ -149,8 +155,13 @@ def runs(tmp_path_factory):  # type: ignore[no-untyped-def]
             sps = [m for _, m in bench.received('/agv1/setpoint')]
             at = next((m for m in sps if stamp_ns(m.header.stamp) == good), None)  # type: ignore[attr-defined]
             after = next((m for m in sps if stamp_ns(m.header.stamp) > good), None)  # type: ignore[attr-defined]
-            tracked_at_gap = at is not None and abs(
-                abs(at.drive_rate) * cfg.chain.agv.wheel_radius - TOP) < 0.01  # type: ignore[attr-defined]
+            # tracking the stream at the gap: the setpoint is the command's own (a blend's
+            # would differ), at the top speed
+            k_good = int(round((REST + DURATION / 4) * 100))
+            commanded = float(np.linalg.norm(out['timeout']['traj'].q_dot[k_good]))
+            speed_at = (math.nan if at is None
+                        else abs(at.drive_rate) * cfg.chain.agv.wheel_radius)  # type: ignore[attr-defined]
+            tracked_at_gap = abs(speed_at - commanded) < 1e-9 and abs(commanded - TOP) < 0.01
             if tracked_at_gap and after is not None and after.mode == after.MODE_STOP and \
                     out['timeout']['tracked']:  # type: ignore[attr-defined]
                 break  # else a load spike (the controller lagged through the silence, ...)
@@ -194,7 +205,9 @@ def _stop_checks(sps: list, good: int, mode: int, cfg, traj, start_ns: int  # ty
     speed = float(np.linalg.norm(traj.q_dot[k]))
     a0 = float(traj.q_ddot[k] @ traj.q_dot[k]) / speed
     # (the stop request lands where the controller is in the stream, near the top speed)
-    assert v[-1] == 0.0 and abs(v[0] - speed) < 1e-6 and speed > TOP / 2, (v[0], speed)
+    # the brake starts from the command executed last, unchanged (TRACK: the setpoint is the
+    # library's for that command, so its AGV speed is the platform's in a pure translation)
+    assert v[-1] == 0.0 and abs(v[0] - speed) < 1e-9 and speed > TOP / 2, (v[0], speed)
     # speeding up only while a positive a0 is ramped out: by a0^2 / (2 jerk)
     assert v.max() <= v[0] + max(a0, 0.0) ** 2 / (2 * gov.stop_jerk) + 1e-9
     assert np.all(-np.diff(v) <= gov.stop_deceleration * (np.diff(t) + 2 * math.ulp(t[0])))
@@ -231,9 +244,6 @@ def _after(statuses: list, since: float, code: str) -> tuple[float, float]:  # t
     return next((t, s) for t, c, _, _, s in statuses if t > since and c == code)
 
 
-@pytest.mark.xfail(strict=False, reason='known defect: on an idle machine the stop position '
-                   'check differs from the commanded velocity by 4 mm/s (0.604 vs 0.600) '
-                   'against a 1e-6 tolerance; under investigation')
 def test_stop_service_brakes_and_resume_blends_back(runs) -> None:  # type: ignore[no-untyped-def]
     out, recorded, alive, log, cfg = runs
     assert alive, log[-3000:]
@@ -242,8 +252,11 @@ def test_stop_service_brakes_and_resume_blends_back(runs) -> None:  # type: igno
     rec = window(recorded, ep['start_ns'], ep['end_ns'])
     assert not nonfinite(rec), nonfinite(rec)
     codes = [c for _, c, _, _, _ in ep['statuses']]
-    # stop -> ignored commands -> resume -> blend -> track, nothing refused
-    assert codes[codes.index('stop_requested'):][:4] == [
+    # tracking when the stop lands; stop -> ignored commands -> resume -> blend -> track,
+    # nothing refused
+    stop = codes.index('stop_requested')
+    assert stop > 0 and codes[stop - 1] not in ('blending', 'command_timeout'), ep['statuses']
+    assert codes[stop:][:4] == [
         'stop_requested', 'resume_requested', 'blending', ''], ep['statuses']
     statuses = [m for _, m in rec['/platform/status']]
     assert statuses[-1].commands_rejected == 0
