@@ -203,6 +203,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--recorder-script', metavar='PY',
                         help='run this recorder script instead of agvpm_bringup.tools.record '
                         '(to compare versions)')
+    parser.add_argument('--publisher-profile', metavar='XML',
+                        help='Fast DDS XML profile file for the publisher process only (e.g. '
+                        'a shorter heartbeat period of its writers)')
     parser.add_argument('--publisher', action='store_true', help=argparse.SUPPRESS)
     parser.add_argument('--reference-subscriber', action='store_true', help=argparse.SUPPRESS)
     parser.add_argument('--subscribers', type=int, default=1, help=argparse.SUPPRESS)
@@ -215,6 +218,9 @@ def main(argv: list[str] | None = None) -> int:
     env = dict(os.environ)
     env.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    pub_env = dict(env)
+    if args.publisher_profile:
+        pub_env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(pathlib.Path(args.publisher_profile))
     depth_args = [] if args.queue_depth is None else ['--queue-depth', str(args.queue_depth)]
     load_before = _load()
     with tempfile.TemporaryDirectory(prefix='agvpm_bench_') as tmp:
@@ -234,7 +240,7 @@ def main(argv: list[str] | None = None) -> int:
         pub = subprocess.Popen([sys.executable, __file__, '--publisher', '--rate',
                                 str(args.rate), '--duration', str(args.duration), '--depth',
                                 str(args.depth), '--subscribers', '2' if ref else '1'],
-                               env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               env=pub_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                text=True)
         assert pub.stdout is not None
         first_line = pub.stdout.readline()
