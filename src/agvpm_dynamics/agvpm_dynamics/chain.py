@@ -41,10 +41,29 @@ from agvpm_agv import (
 from agvpm_dynamics.paramfile import check_keys, load_yaml, parameters, section
 from agvpm_dynamics.params import DynamicsLimits, PlatformParams
 from agvpm_dynamics.platform import LegForces, platform_inverse_dynamics
+from agvpm_dynamics.platform import _constants as _forces_constants
+from agvpm_dynamics.platform import _single as _forces_single
 from agvpm_kinematics import Mechanism, PlatformIK, platform_ik
+from agvpm_kinematics.ik import SINGULAR_TOL
+from agvpm_kinematics.ik import _pack_single as _ik_pack_single
+from agvpm_kinematics.ik import _single_legs as _ik_single_legs
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
+
+_IK_TOL2 = float(SINGULAR_TOL) ** 2  # platform_ik's default singular_tol, squared
+_ZERO3 = (0.0, 0.0, 0.0)
+
+
+def _floats3(name: str, value: ArrayLike | None) -> list[float]:
+    """One 3-vector as Python floats (None: zeros, as ``platform_ik`` takes a missing rate)."""
+    if value is None:
+        return list(_ZERO3)
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != (3,):
+        raise ValueError(f'{name}: expected shape (3,), got {arr.shape}')
+    return arr.tolist()
+
 
 #: Sections of a chain parameters file, and the class each one configures.
 SECTIONS = ('mechanism', 'platform', 'agv', 'agv_limits', 'limits')
@@ -507,28 +526,49 @@ class ChainStepper:
         omega, omega_dot : array_like, shape (3,)
             Platform angular velocity and acceleration, world [rad/s, rad/s^2].
         q_dddot, omega_ddot : array_like, shape (3,), optional
-            Jerks, world [m/s^3, rad/s^3]; given, the steer acceleration is exact.
+            Jerks, world [m/s^3, rad/s^3]; given, the steer acceleration is exact (a missing
+            partner of a given one is taken as zero).
 
         Returns
         -------
         ChainResult
             Batch shape ().
+
+        Notes
+        -----
+        Runs the single-sample code of ``platform_ik`` and
+        :func:`~agvpm_dynamics.platform.platform_inverse_dynamics` on Python floats and
+        hands the leg geometry from one to the other without going through arrays; the
+        results are those of the two public functions.
         """
-        config = self.config
-        mech = config.mechanism
-        if q_dddot is not None or omega_ddot is not None:
-            q_dddot = (0.0, 0.0, 0.0) if q_dddot is None else q_dddot
-            omega_ddot = (0.0, 0.0, 0.0) if omega_ddot is None else omega_ddot
-        ik = platform_ik(mech, q, R, q_dot, omega, q_ddot, omega_dot, q_dddot, omega_ddot)
-        forces = platform_inverse_dynamics(mech, config.platform, ik, R, omega, omega_dot,
-                                           q_ddot, config.limits)
         t = float(t)
         dt = None if self._t_prev is None else t - self._t_prev
         if dt is not None and not dt > 0.0:
             raise ValueError(f'step times must increase, got {self._t_prev} then {t}')
+        config = self.config
+        mech = config.mechanism
+        ball_top = mech.layout == 'ball_top'
+        rates = [_floats3(name, value) for name, value in
+                 (('q_dot', q_dot), ('omega', omega), ('q_ddot', q_ddot),
+                  ('omega_dot', omega_dot))]
+        jerk = q_dddot is not None or omega_ddot is not None
+        if jerk:
+            rates += (_floats3('q_dddot', q_dddot), _floats3('omega_ddot', omega_ddot))
+        R_arr = np.asarray(R, dtype=np.float64)
+        if R_arr.shape != (3, 3):
+            raise ValueError(f'R: expected shape (3, 3), got {R_arr.shape}')
+        R_f = R_arr.ravel().tolist()
+        # platform_ik and platform_inverse_dynamics of one sample, sharing their floats
+        legs = _ik_single_legs(mech, ball_top, _floats3('q', q), R_f, rates, _IK_TOL2)
+        ik = _ik_pack_single(legs, ball_top, (), 3 if jerk else 2)
+        forces = _forces_single(ball_top, _forces_constants(mech, config.platform),
+                                config.limits, [res['p'] for res in legs],
+                                [res['r'] for res in legs], [res['x'] for res in legs],
+                                [res['y'] for res in legs], R_f, rates[1], rates[3], rates[2])
         assert ik.b_dot is not None and ik.b_ddot is not None
         motion = self._tracker.update(ik.b_dot, ik.b_ddot, ik.b_dddot, dt=dt)
         self._t_prev = t
         torques = agv_inverse_dynamics(config.agv, motion, ik.b_ddot, forces.force_on_agv)
         return ChainResult(t=np.array(t), ik=ik, forces=forces, motion=motion,
-                           torques=torques, flags=_flags(config, ik, forces, motion, torques))
+                           torques=torques,
+                           flags=_flags_single(config, ik, forces, motion, torques))

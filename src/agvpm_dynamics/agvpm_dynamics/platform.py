@@ -210,13 +210,13 @@ def _sub(a: Vec, b: Vec) -> Vec:
     return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
 
 
-def _mat_vec(m: tuple[Any, ...], v: Vec) -> Vec:
+def _mat_vec(m: Sequence[Any], v: Vec) -> Vec:
     """``M v`` for M given row-major as 9 components."""
     return (m[0] * v[0] + m[1] * v[1] + m[2] * v[2], m[3] * v[0] + m[4] * v[1] + m[5] * v[2],
             m[6] * v[0] + m[7] * v[1] + m[8] * v[2])
 
 
-def _mat_t_vec(m: tuple[Any, ...], v: Vec) -> Vec:
+def _mat_t_vec(m: Sequence[Any], v: Vec) -> Vec:
     """``M^T v`` for M given row-major as 9 components."""
     return (m[0] * v[0] + m[3] * v[1] + m[6] * v[2], m[1] * v[0] + m[4] * v[1] + m[7] * v[2],
             m[2] * v[0] + m[5] * v[1] + m[8] * v[2])
@@ -235,7 +235,7 @@ def _recip_plain(x: Any) -> Any:
     return 1.0 / x
 
 
-def _wrench_core(mass: float, gravity: Vec, inertia: tuple[float, ...], R: tuple[Any, ...],
+def _wrench_core(mass: float, gravity: Vec, inertia: Sequence[float], R: Sequence[Any],
                  w: Vec, wd: Vec, qdd: Vec) -> tuple[Vec, Vec]:
     """``m (q_ddot - g)`` and ``I_w w_dot + w x I_w w`` (world) from components."""
     force = (mass * (qdd[0] - gravity[0]), mass * (qdd[1] - gravity[1]),
@@ -408,33 +408,38 @@ def _leg_inputs(ball_top: bool, p_abs: list[Vec], r: list[Vec]) -> list[Vec]:
 
 
 def _single(ball_top: bool, consts: tuple[float, float, tuple[float, ...], tuple[float, ...]],
-            limits: DynamicsLimits, arrays: list[Any]) -> LegForces:
-    """One sample on Python floats (same arithmetic as the batched path)."""
+            limits: DynamicsLimits, p_abs: list[Vec], r: list[Vec], x: list[Vec],
+            y: list[Vec], R: Sequence[float], w: Vec, wd: Vec, qdd: Vec) -> LegForces:
+    """One sample on Python floats (same arithmetic as the batched path).
+
+    Per leg ``p_abs``, ``r``, ``x``, ``y`` (3 components each); ``R`` row-major (9).
+    """
     l2, mass, gravity, inertia = consts
-    p_abs, r, x, y = arrays[:4]
-    R = arrays[4][0] + arrays[4][1] + arrays[4][2]
-    w, wd, qdd = arrays[5:]
     force, moment = _wrench_core(mass, gravity, inertia, R, w, wd, qdd)
     f, cond = _legs_core(_leg_inputs(ball_top, p_abs, r), y, force, moment, l2,
                          _recip_float, _sqrt_float)
     condition = cond if cond == cond else _INF
-    mom = [_cross(f[i], r[i]) for i in range(3)]  # -r x f
-    axial = [_dot(f[i], r[i]) / math.sqrt(_dot(r[i], r[i])) for i in range(3)]
-    transverse = [_dot(f[i], x[i]) for i in range(3)]
-    normal = [fi[2] for fi in f]
-    lift_off = [not n > 0.0 and n == n for n in normal]
-    mu = [_INF if lift_off[i] else _sqrt_float(f[i][0] * f[i][0] + f[i][1] * f[i][1])
-          / normal[i] for i in range(3)]
-    finite = all(math.isfinite(v) for v in axial + transverse)
+    values: list[float] = []      # force on the platform, on the AGV, moment, zeros, ...
+    mom: list[float] = []
+    axial: list[float] = []
+    transverse: list[float] = []
+    normal: list[float] = []
+    mu: list[float] = []
+    lift_off: list[bool] = []
     max_mu = limits.max_mu
+    for (f0, f1, f2), (r0, r1, r2), (x0, x1, x2) in zip(f, r, x, strict=True):
+        values += (f0, f1, f2)
+        mom += (f1 * r2 - f2 * r1, f2 * r0 - f0 * r2, f0 * r1 - f1 * r0)  # -r x f
+        axial.append((f0 * r0 + f1 * r1 + f2 * r2) / math.sqrt(r0 * r0 + r1 * r1 + r2 * r2))
+        transverse.append(f0 * x0 + f1 * x1 + f2 * x2)
+        normal.append(f2)
+        off = not f2 > 0.0 and f2 == f2
+        lift_off.append(off)
+        mu.append(_INF if off else _sqrt_float(f0 * f0 + f1 * f1) / f2)
+    finite = all(map(math.isfinite, axial + transverse))
     # One array per type; the outputs are views of it.
-    values: list[float] = []
-    for fi in f:
-        values += fi
-    for fi in f:
-        values += (-fi[0], -fi[1], -fi[2])
-    for mi in mom:
-        values += mi
+    values += [-v for v in values]
+    values += mom
     values += [0.0] * 9
     values += axial + transverse + normal + mu
     values.append(condition)
@@ -513,7 +518,10 @@ def platform_inverse_dynamics(
     batch = shapes[0] if all(s == shapes[0] for s in shapes) else np.broadcast_shapes(*shapes)
 
     if batch == ():
-        return _single(ball_top, consts, limits, [a.tolist() for a in legs + [R_] + vecs])
+        p_abs_l, r_l, x_l, y_l = (a.tolist() for a in legs)
+        w_l, wd_l, qdd_l = (a.tolist() for a in vecs)
+        return _single(ball_top, consts, limits, p_abs_l, r_l, x_l, y_l, R_.ravel().tolist(),
+                       w_l, wd_l, qdd_l)
 
     n = int(np.prod(batch, dtype=np.int64))
     p_abs, r, x_leg, y_leg = (np.broadcast_to(a, batch + (3, 3)).reshape(n, 3, 3)

@@ -443,11 +443,25 @@ def _single(mech: Mechanism, ball_top: bool, shape: tuple[int, ...], q: NDArray[
             R: NDArray[np.float64], rates: list[NDArray[np.float64]], n_levels: int,
             tol2: float) -> PlatformIK:
     """One pose: the component code on Python floats (see module docstring)."""
-    qf = q.ravel().tolist()
-    Rf = R.ravel().tolist()
-    rf = [a.ravel().tolist() for a in rates]
+    legs = _single_legs(mech, ball_top, q.ravel().tolist(), R.ravel().tolist(),
+                        [a.ravel().tolist() for a in rates], tol2)
+    return _pack_single(legs, ball_top, shape, n_levels)
+
+
+def _single_legs(mech: Mechanism, ball_top: bool, q: list[float], R: list[float],
+                 rates: list[list[float]], tol2: float) -> list[dict[str, Any]]:
+    """The layout core of one pose for each leg, on Python floats.
+
+    ``q`` (3), ``R`` (9, row-major) and ``rates`` (``q_dot``, ``omega``, ... as in the
+    cores) as plain floats; returns per leg the named components (see the cores).
+    """
     core = _core_ball_top if ball_top else _core_ball_bottom
-    legs = [core(leg, qf, Rf, rf, tol2, math.sqrt, _bad_float) for leg in mech._leg_floats]
+    return [core(leg, q, R, rates, tol2, math.sqrt, _bad_float) for leg in mech._leg_floats]
+
+
+def _pack_single(legs: list[dict[str, Any]], ball_top: bool, shape: tuple[int, ...],
+                 n_levels: int) -> PlatformIK:
+    """:class:`PlatformIK` of one pose from :func:`_single_legs`."""
     vec_names = _VEC_NAMES[:7 + n_levels]
     sca_names = ('sin_e', 'sin_g', 'cos_g') + _SCA_NAMES[:n_levels]
     # One numpy call for all vectors and one for all scalars; the outputs are views.
