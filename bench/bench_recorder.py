@@ -203,9 +203,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--recorder-script', metavar='PY',
                         help='run this recorder script instead of agvpm_bringup.tools.record '
                         '(to compare versions)')
+    parser.add_argument('--dds-transport', choices=('udp', 'shm'),
+                        help='DDS transport, as agvpm launch gives the suite (default: '
+                        'AGVPM_DDS_TRANSPORT, else udp: UDP on the loopback interface)')
     parser.add_argument('--publisher-profile', metavar='XML',
                         help='Fast DDS XML profile file for the publisher process only (e.g. '
-                        'a shorter heartbeat period of its writers)')
+                        'a shorter heartbeat period of its writers; replaces the udp one)')
     parser.add_argument('--publisher', action='store_true', help=argparse.SUPPRESS)
     parser.add_argument('--reference-subscriber', action='store_true', help=argparse.SUPPRESS)
     parser.add_argument('--subscribers', type=int, default=1, help=argparse.SUPPRESS)
@@ -218,6 +221,9 @@ def main(argv: list[str] | None = None) -> int:
     env = dict(os.environ)
     env.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    from agvpm_bringup.tools.launch import dds_environment
+
+    env, transport = dds_environment(env, args.dds_transport)
     pub_env = dict(env)
     if args.publisher_profile:
         pub_env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(pathlib.Path(args.publisher_profile))
@@ -275,7 +281,8 @@ def main(argv: list[str] | None = None) -> int:
     total_sent, total_rec = sum(sent.values()), sum(counts.values())
     span = (last - first) * 1e-9
     cpu = usage.ru_utime + usage.ru_stime
-    print(f'load average before/after: {load_before} / {_load()} ({os.cpu_count()} CPUs)')
+    print(f'load average before/after: {load_before} / {_load()} ({os.cpu_count()} CPUs); '
+          f'DDS: {transport}')
     print(f'publisher: {total_sent} messages in {report["elapsed"]:.2f} s '
           f'({total_sent / report["elapsed"]:.0f}/s), ticks more than a period late: '
           f'{report["late_ticks"]}, longest lag {report["max_lag"] * 1e3:.0f} ms, all '
