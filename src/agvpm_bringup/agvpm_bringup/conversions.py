@@ -69,16 +69,24 @@ def command_arrays(msg: PlatformCommand) -> tuple[int, FloatArray, FloatArray, F
         q_dot, omega, q_ddot, omega_dot, q_dddot, omega_ddot (the last two zero unless
         ``has_jerk``), world.
     """
-    vectors = np.array([vec(msg.twist.linear), vec(msg.twist.angular),
-                        vec(msg.accel.linear), vec(msg.accel.angular),
-                        vec(msg.jerk), vec(msg.angular_jerk)])
-    return stamp_to_ns(msg.header.stamp), vec(msg.pose.position), quat(msg.pose.orientation), \
-        vectors
+    v, w, a, al, j, aj = (msg.twist.linear, msg.twist.angular, msg.accel.linear,
+                          msg.accel.angular, msg.jerk, msg.angular_jerk)
+    vectors = np.array([[v.x, v.y, v.z], [w.x, w.y, w.z], [a.x, a.y, a.z],
+                        [al.x, al.y, al.z], [j.x, j.y, j.z], [aj.x, aj.y, aj.z]],
+                       dtype=np.float64)
+    p, o = msg.pose.position, msg.pose.orientation
+    return stamp_to_ns(msg.header.stamp), np.array([p.x, p.y, p.z], dtype=np.float64), \
+        np.array([o.x, o.y, o.z, o.w], dtype=np.float64), vectors
 
 
-def command_motion(msg: PlatformCommand, quat_unit: FloatArray) -> PlatformMotion:
-    """A validated command as a :class:`PlatformMotion` (time in seconds of its stamp)."""
-    stamp_ns, q, _, v = command_arrays(msg)
+def command_motion(msg: PlatformCommand, quat_unit: FloatArray,
+                   arrays: tuple[int, FloatArray, FloatArray, FloatArray] | None = None
+                   ) -> PlatformMotion:
+    """A validated command as a :class:`PlatformMotion` (time in seconds of its stamp).
+
+    ``arrays``: the command's :func:`command_arrays`, if already made.
+    """
+    stamp_ns, q, _, v = command_arrays(msg) if arrays is None else arrays
     return PlatformMotion(
         t=stamp_ns * 1e-9, q=q, R=quat_to_matrix(quat_unit), v=v[0], w=v[1], a=v[2],
         alpha=v[3], jerk=v[4] if msg.has_jerk else None,

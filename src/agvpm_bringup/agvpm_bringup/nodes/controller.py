@@ -144,9 +144,10 @@ class Controller(Node):
                                         + traceback.format_exc())
 
     def _on_command(self, msg: PlatformCommand) -> None:
-        stamp_ns, q, quat, vectors = conv.command_arrays(msg)
+        arrays = conv.command_arrays(msg)
+        stamp_ns, q, quat, vectors = arrays
         outcome = self.sup.command(stamp_ns, q, quat, vectors,
-                                   lambda unit: conv.command_motion(msg, unit),
+                                   lambda unit: conv.command_motion(msg, unit, arrays),
                                    time.monotonic(), self.get_clock().now().nanoseconds)
         self._output(outcome, msg.header.stamp)
 
