@@ -3,13 +3,13 @@ in the middle of a 1 kHz stream records every message in order: for 2.5 s, then 
 SIGINT as soon as the publisher is done; and when the SIGINT comes while it is still stopped,
 so that the whole stall's backlog is still to be received and written when it wakes up to the
 stop (a recorder that finished the bag at once would lose all of it, and one that stopped
-waiting after a short quiet spell would too: the repairs come after the publisher's next
-heartbeat, up to 3 s later).
+waiting after a short quiet spell could too: what the transport did not keep during the stall
+comes again only after the publisher's next heartbeat, up to 3 s later with Fast DDS).
 
-The first case passes with a 1000-deep subscription history too (the repairs come in rounds
-of 256 messages, which the recorder keeps up with); what the depth is for shows in
-``bench/bench_recorder.py`` under load, where a starved recorder's DDS threads keep receiving
-while its Python thread falls behind.
+The first case passes with a 1000-deep subscription history too (one topic: the recorder
+takes the backlog about as fast as it arrives); what the depth and the backlog are for shows
+in ``bench/bench_recorder.py --stall 2 --depth 5000``, 11 topics, where a recorder with a
+1000-deep history loses about 7 % of the run after the stall.
 
 The publisher keeps every message in its own history until acknowledged (depth above the
 message count), so nothing can be lost upstream of the recorder; what the test checks is the
