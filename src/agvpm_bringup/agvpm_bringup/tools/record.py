@@ -64,11 +64,12 @@ SUITE_TOPICS = (
 )
 DISCOVERY_PERIOD = 0.5  # s
 WAIT_TIMEOUT_NS = 100_000_000  # longest wait for messages before chunk and signal checks
-# Reader-side history per topic [messages]: 5 s of a 1 kHz topic. What a starved recorder has
-# not taken yet waits here, acknowledged to the publisher; a shallower history drops the oldest
-# of a backlog once the recorder falls that far behind. 5000 is also the most Fast DDS keeps
-# whatever the depth (its default resource limit max_samples; beyond it the reader refuses
-# samples, which a keep-last publisher then drops once they leave its own history).
+# Reader-side history per topic [messages]: 5 s of a 1 kHz topic. What arrives while the
+# recorder's Python thread does not run (its DDS threads receive and acknowledge it) waits
+# here until the next take; a shallower history drops the oldest once the thread is that long
+# without CPU, or when a transport hands over a stall's worth at once. 5000 is also the most
+# Fast DDS keeps whatever the depth (its default resource limit max_samples; beyond it the
+# reader refuses samples, which a keep-last publisher then drops once they leave its history).
 SUBSCRIPTION_DEPTH = 5000
 PASS_PERIOD = 0.005  # s, shortest time between passes: messages are taken in batches
 TICK_EVERY = 512  # messages written between chunk-age checks within one pass
