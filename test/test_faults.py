@@ -29,12 +29,15 @@ stop on their 0.5 s setpoint timeout. With UDP as the only transport no such sta
 with a UDP-only Fast DDS profile). The suite and these tests therefore run with the
 launcher's default DDS transport, UDP on the loopback interface without shared memory
 (``agvpm_bringup/config/fastdds_udp_loopback.xml``, see ``agvpm_testing``);
-``AGVPM_DDS_TRANSPORT=shm`` runs the scenario on shared memory again. Measured so (two
-scenarios at load 5-8 on the two cores): no stall of seconds, the largest pause of another
-process's stream 1.05 s at the probe and 0.65 s at the recorder; but a pause of 0.5-0.65 s
-of every stream when a killed process is started again (a new Python process takes most of
-a core for a second) still trips the drivers' 0.5 s watchdog now and then (1 of 5 faults in
-each scenario): ``test_no_other_agv_stops_during_a_fault`` stays an expected failure.
+``AGVPM_DDS_TRANSPORT=shm`` runs the scenario on shared memory again. Measured so (three
+scenarios at load 4-8 on the two cores): no stall of seconds in the setpoint and command
+streams (the largest pause of one, as the recorder received it, 0.65 s); but a pause of
+0.5-0.65 s of every stream when a killed process is started again (a new Python process
+takes most of a core for a second) still tripped the drivers' 0.5 s watchdog in one of the
+five faults of two of the scenarios (none in the third): hence
+``test_no_other_agv_stops_during_a_fault`` stays an expected failure. (One scenario on
+shared memory at load 7-10, for comparison: AGVs stopped in 4 of 5 faults, setpoints paused
+1.5-2.75 s.)
 """
 
 from __future__ import annotations
