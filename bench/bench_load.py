@@ -108,7 +108,7 @@ def source_main(rate_hz: float, duration: float, out: pathlib.Path, wait: float,
     rclpy.init()
     node = rclpy.create_node('agvpm_bench_source')
     pub = node.create_publisher(PlatformCommand, COMMAND,
-                                QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+                                QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE))
     # every subscriber (controller, observer, probe, recorder) matched before the first
     deadline = time.monotonic() + wait
     while time.monotonic() < deadline and pub.get_subscription_count() < expect:

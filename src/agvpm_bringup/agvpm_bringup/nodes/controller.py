@@ -92,9 +92,13 @@ class Controller(Node):
         self.torque_msgs = [AgvTorque() for _ in range(3)]
         self.load_msgs = [LegLoad() for _ in range(3)]
 
-        # a second of commands at 1000 Hz: a subscriber (the recorder, a driver) starved of
-        # CPU for a moment catches up instead of losing samples
-        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        # Reliable keep-last 5000 (5 s at 1 kHz, the most Fast DDS keeps without an XML
+        # profile) for what a reliable reader must not lose: a reader (the recorder) starved
+        # of CPU for seconds is repaired from the writer's history once it runs again. A
+        # volatile writer frees acknowledged samples, so this costs memory only while a
+        # reader lags. Commands: a second's worth is kept for the controller itself.
+        qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+        command_qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self.setpoint_pubs = [self.create_publisher(AgvSetpoint, f'/agv{i}/setpoint', qos)
                               for i in (1, 2, 3)]
         self.torque_pubs = [self.create_publisher(AgvTorque, f'/agv{i}/torque', qos)
@@ -104,8 +108,9 @@ class Controller(Node):
         self.status_pub = self.create_publisher(MotionBaseStatus, '/platform/status', qos)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.marker_pub = self.create_publisher(MarkerArray, '/platform/markers', 10)
-        self.create_subscription(PlatformCommand, '/platform/command', self.on_command, qos)
-        self.create_subscription(PoseStamped, '/platform/pose', self.on_pose, qos)
+        self.create_subscription(PlatformCommand, '/platform/command', self.on_command,
+                                 command_qos)
+        self.create_subscription(PoseStamped, '/platform/pose', self.on_pose, command_qos)
         for i in (1, 2, 3):
             self.create_subscription(Odometry, f'/agv{i}/odom',
                                      lambda _msg, k=i - 1: self._driver_alive(k), 10)

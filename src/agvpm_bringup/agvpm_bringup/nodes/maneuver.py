@@ -303,8 +303,9 @@ class ManeuverPublisher(Node):
         self.get_logger().info(
             f'{self.maneuver} x{self.repeat}: {len(t)} commands over {t[-1] - t[0]:.3f} s at '
             f'{self.rate_hz:g} Hz; mechanism {mech.layout} from {source}')
+        # keep-last 5000: a recorder starved for seconds is repaired from this history
         self.pub = self.create_publisher(PlatformCommand, TOPIC, QoSProfile(
-            depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+            depth=5000, reliability=ReliabilityPolicy.RELIABLE))
 
     def run(self, executor: SingleThreadedExecutor) -> int:
         """Wait for a subscriber, then publish every command at its time; the exit status."""

@@ -45,7 +45,7 @@ DEFAULT_TOPICS = {
     '/platform/command': 'agvpm_msgs/msg/PlatformCommand',
     '/platform/pose': 'geometry_msgs/msg/PoseStamped',
 }
-PUBLISHER_DEPTH = 100
+PUBLISHER_DEPTH = 5000
 
 
 @dataclasses.dataclass
@@ -140,7 +140,7 @@ def plan(bag: Bag, topics: list[str] | None, remaps: dict[str, str]) -> list[Pla
 def offer_qos(offers: list[dict[str, Any]]) -> QoSProfile:
     """Publisher QoS for a replayed topic: the recorded offers' reliability and durability when
     all publishers agreed (rosbag2's ``adapt_offer_to_recorded_offers``), else the suite's
-    reliable/volatile; keep-last 100."""
+    reliable/volatile; keep-last ``PUBLISHER_DEPTH``."""
     best_effort = bool(offers) and all(o.get('reliability') == 'best_effort' for o in offers)
     latched = bool(offers) and all(o.get('durability') == 'transient_local' for o in offers)
     return QoSProfile(
