@@ -9,6 +9,10 @@ Publishes ``odom`` (``nav_msgs/Odometry``, frame ``world``, child ``agv<i>/base_
 ``joint_states`` (``sensor_msgs/JointState``: ``agv<i>_steer``, ``agv<i>_drive``) and its own
 status on ``/diagnostics``. Without a setpoint for ``setpoint_timeout`` seconds it stops the
 AGV (decelerating within the actuator limits) and reports it.
+
+The callbacks only keep the newest setpoint and leg load; the control loop
+(``control_rate_hz``) commands the hardware from them, with position feedback, and steps it.
+At 1 kHz setpoints this keeps a driver's work per message to a few microseconds.
 """
 
 from __future__ import annotations
@@ -77,6 +81,7 @@ class AgvDriver(Node):
 
         self.hw: AgvHardware | None = None  # created at the first setpoint (homing)
         self.last_setpoint: AgvSetpoint | None = None
+        self.leg_force: tuple[float, float, float] | None = None  # newest, not yet applied
         self.last_setpoint_time = -math.inf
         self.setpoints = 0
         self.timed_out = False
@@ -118,7 +123,6 @@ class AgvDriver(Node):
             self.get_logger().info(f'{self.prefix}: setpoints resumed')
             self.timed_out = False
             self.on_diagnostics()  # report the change now, not at the next 1 Hz tick
-        self._command(msg)
 
     def _command(self, msg: AgvSetpoint) -> None:
         """Setpoint plus position feedback on the setpoint's b_i.
@@ -149,10 +153,8 @@ class AgvDriver(Node):
 
     def on_leg_load(self, msg: LegLoad) -> None:
         force = (msg.force.x, msg.force.y, msg.force.z)
-        if self.hw is not None and msg.agv == self.agv and all(map(math.isfinite, force)):
-            set_leg_force = getattr(self.hw, 'set_leg_force', None)
-            if set_leg_force is not None:
-                set_leg_force(np.array(force))
+        if msg.agv == self.agv and all(map(math.isfinite, force)):
+            self.leg_force = force  # applied on the next control tick
 
     def on_control(self) -> None:
         if self.hw is None:
@@ -164,7 +166,12 @@ class AgvDriver(Node):
                 f'{self.prefix}: no setpoint for {self.timeout:.2f} s: stopping the AGV')
             self.on_diagnostics()
         elif self.last_setpoint is not None and not self.timed_out:
-            self._command(self.last_setpoint)  # keep the position loop closed between setpoints
+            self._command(self.last_setpoint)  # the newest setpoint, position loop closed
+        if self.leg_force is not None:
+            set_leg_force = getattr(self.hw, 'set_leg_force', None)
+            if set_leg_force is not None:
+                set_leg_force(np.array(self.leg_force))
+            self.leg_force = None
         # advance by the wall time really elapsed (a late timer must not slow the simulated
         # AGV down), in steps of at most one control period, at most 0.1 s at once
         now = time.monotonic()
