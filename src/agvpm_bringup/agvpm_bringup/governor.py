@@ -17,7 +17,9 @@ library chain, and commits it only when the controller reports it executed
   motion as far as the fast horizontal one takes to stop, out of the workspace, which is
   narrow vertically and unbounded horizontally.) The acceleration is continuous, so the AGV
   setpoints have no acceleration step at the start or the end of a brake;
-* ``HOLD`` -- at rest after braking, holding the last pose;
+* ``HOLD`` -- at rest after braking, holding the last pose (also the start of a controller
+  that finds the AGVs standing somewhere, at the pose measured from them:
+  :meth:`Governor.start_at`);
 * ``BLEND`` -- back from HOLD into the command stream (also the start when the first command
   is already moving): cascaded position -> velocity -> acceleration -> jerk loops pull the
   executed motion onto the command, with the command's velocity, acceleration and jerk as
@@ -397,6 +399,37 @@ class Governor:
     def _propose(self, motion: PlatformMotion, mode: Mode) -> PlatformMotion:
         self._proposed, self._next_mode = motion, mode
         return motion
+
+    def start_at(self, q: FloatArray, R: FloatArray, t: float) -> None:
+        """Start HOLDing at rest at a measured pose, before any command was executed.
+
+        For a controller started while the AGVs already stand somewhere (a restart): the
+        pose is the forward kinematics of their measured positions (see
+        :meth:`agvpm_bringup.safety.Supervisor.odometry`). The governor is then as after a
+        soft stop there: the next command later than ``t`` starts a BLEND from this pose.
+
+        Parameters
+        ----------
+        q : ndarray, shape (3,)
+            Platform mass centre, world [m].
+        R : ndarray, shape (3, 3)
+            platform_to_world rotation.
+        t : float
+            Time of the held pose, command time base [s]: earlier than the next command.
+
+        Raises
+        ------
+        RuntimeError
+            When a motion was executed already (the governor knows the pose itself).
+        """
+        if self.mode != Mode.IDLE:
+            raise RuntimeError(f'start_at: the governor is in mode {self.mode.value}, '
+                               'not idle')
+        self.executed = PlatformMotion(float(t), np.array(q, dtype=float),
+                                       np.array(R, dtype=float), _ZERO, _ZERO, _ZERO, _ZERO,
+                                       _ZERO, _ZERO)
+        self.mode = Mode.HOLD
+        self._proposed = self._blend_sample = None
 
     # -- commands -------------------------------------------------------------------------
     def gap_problem(self, cmd: PlatformMotion) -> tuple[str, str] | None:

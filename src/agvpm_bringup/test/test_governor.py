@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -284,3 +285,25 @@ def test_blend_rotation_error_is_world_frame() -> None:
         g.accepted(m)
     rv = matrix_to_rotvec(g.executed.R)
     assert abs(rv[2] - 0.1) < 1e-3 and np.abs(rv[:2]).max() < 1e-12
+
+
+def test_start_at_holds_the_measured_pose_and_blends_from_it() -> None:
+    """A governor started at a measured pose HOLDs there; the next command starts a blend
+    at rest on that pose (not on the command's), and only an idle governor can be started."""
+    g = Governor(GovernorParams())
+    R = rotvec_to_matrix(np.array([0.0, 0.05, 0.2]))
+    g.start_at(np.array([0.4, -0.3, 0.14]), R, 9.99)
+    assert g.mode == Mode.HOLD and g.executed.is_rest() and g.executed.t == 9.99
+    held = g.hold_step(0.01, settled=True)
+    assert held is not None and np.array_equal(held.q, [0.4, -0.3, 0.14])
+    cmd = _motion(10.0, q=(1.0, 1.0, 0.15), v=(0.5, 0.0, 0.0))
+    m = g.on_command(cmd)
+    assert m is not None and m.is_rest() and m.t == 10.0
+    assert np.array_equal(m.q, [0.4, -0.3, 0.14]) and np.array_equal(m.R, R)
+    g.accepted(m)
+    assert g.mode == Mode.BLEND
+    # the blend leaves from the measured pose at rest, moving toward the command
+    m2 = g.on_command(_motion(10.01, q=(1.005, 1.0, 0.15), v=(0.5, 0.0, 0.0)))
+    assert np.linalg.norm(m2.q - [0.4, -0.3, 0.14]) < 1e-3 and m2.v[0] > 0.0
+    with pytest.raises(RuntimeError):
+        g.start_at(np.zeros(3), np.eye(3), 11.0)
