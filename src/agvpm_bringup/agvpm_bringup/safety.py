@@ -33,6 +33,17 @@ a direction its wheels do not point to yet and steers in place first (the librar
 heading at the first motion). A streaming controller cannot know that direction earlier
 without delaying the command stream, and TRACK mode is the library's output unchanged.
 
+A controller started while the AGVs already stand somewhere (a restart after a crash: the
+drivers stopped on their setpoint watchdog) starts from where they are, not from the first
+command: when every driver reports fresh odometry at rest before the first command,
+:meth:`Supervisor.command` takes the platform pose from the forward kinematics of the
+measured AGV positions (:func:`measured_pose`), HOLDs there (:meth:`Governor.start_at`,
+limiter seeded with the measured wheel state, :meth:`SetpointLimiter.start_at`) and blends
+into the command. Whatever the start, the first setpoint must lie within
+:data:`START_TOLERANCE` of every AGV position measured (code ``start_position``). Without
+any odometry (a fresh start: the simulated drivers home at their first setpoint) the base
+starts as before, at the first command's pose.
+
 Pure numpy.
 """
 
@@ -50,8 +61,9 @@ from agvpm_agv import AgvMotion, agv_inverse_dynamics
 from agvpm_bringup.config import SuiteConfig
 from agvpm_bringup.governor import Governor, Mode, PlatformMotion, validate_command
 from agvpm_dynamics.chain import ChainFlags, ChainStepper
-from agvpm_kinematics import WorkspaceLimits, workspace_check
-from agvpm_kinematics.rotation import normalize_quat
+from agvpm_kinematics import (Mechanism, WorkspaceLimits, forward_kinematics,
+                              height_for_leg_angle, platform_ik, workspace_check)
+from agvpm_kinematics.rotation import matrix_to_rotvec, normalize_quat, rotvec_to_matrix
 from agvpm_kinematics.workspace import WorkspaceCheck
 
 FloatArray = NDArray[np.float64]
@@ -172,6 +184,70 @@ def _workspace_problem(ws: WorkspaceCheck, elevation: FloatArray) -> tuple[str, 
 
 def _legs(value: NDArray[np.bool_]) -> str:
     return ', '.join(str(i + 1) for i in np.flatnonzero(np.atleast_1d(value)))
+
+
+#: Largest distance [m] of an AGV's first setpoint from its measured (odometry) position
+#: when the base starts. At a restart the first setpoint is the inverse kinematics of the
+#: forward kinematics of the measured positions (equal to them within ~1e-9 m); what is
+#: left is the drift of an AGV at rest (below ``agv.hold_speed``, 1 mm/s) over the odometry
+#: age (at most the controller's ``driver_timeout``, 0.5 s) and the driver's hold error
+#: (sub-millimetre): 10 mm bounds all of it with a margin, and is well below what a
+#: leg's geometry tolerates uncoordinated.
+START_TOLERANCE = 0.01
+#: Largest mismatch [m] of the measured AGV positions with the inverse kinematics of the
+#: pose found from them (fixed leg lengths, legs in their planes, the inverse kinematics'
+#: assembly mode): a larger one means the positions are not those of the mechanism.
+START_CONSISTENCY = 1e-6
+#: Yaw angles tried as initial guesses of :func:`measured_pose` [rad] (the mechanism has
+#: several assembly modes; Newton converges to the one nearest the guess).
+_START_YAWS = np.radians(np.arange(0.0, 360.0, 30.0))
+
+
+def measured_pose(mech: Mechanism, b: FloatArray
+                  ) -> tuple[FloatArray, FloatArray, float] | tuple[str, str]:
+    """The platform pose at measured AGV positions (forward kinematics), or why not.
+
+    ``agvpm_kinematics.forward_kinematics`` from a level platform at the start height
+    (``height_for_leg_angle``, the paper's start elevation) above the centroid of the AGVs,
+    at the yaws of ``_START_YAWS`` (one batch); a solution counts only if its inverse
+    kinematics gives the measured positions back within :data:`START_CONSISTENCY` (the same
+    assembly mode as the controller's, every leg reachable). Of those, the one with the
+    smallest rotation from level and unyawed.
+
+    Parameters
+    ----------
+    mech : Mechanism
+        Geometry.
+    b : ndarray, shape (3, 3)
+        Measured AGV reference points, world [m] (z is set to 0: the AGVs roll on z = 0).
+
+    Returns
+    -------
+    (q, R, mismatch) or (code, reason)
+        q (3,) world [m], R (3, 3) platform_to_world, mismatch [m]; or ``('start_pose',
+        reason)`` when FK does not converge or no solution reproduces the positions.
+    """
+    b = np.array(b, dtype=float)
+    b[:, 2] = 0.0
+    n = len(_START_YAWS)
+    q0 = np.array([b[:, 0].mean(), b[:, 1].mean(), height_for_leg_angle(mech)])
+    R0 = rotvec_to_matrix(np.stack([np.zeros(n), np.zeros(n), _START_YAWS], axis=-1))
+    fk = forward_kinematics(mech, np.broadcast_to(b, (n, 3, 3)), np.broadcast_to(q0, (n, 3)),
+                            R0, tol=1e-10)
+    if not fk.converged.any():
+        return ('start_pose', 'the forward kinematics of the AGV positions does not converge '
+                f'(residual {float(np.nanmin(fk.residual)):.3g} m): they are inconsistent '
+                'with the fixed leg lengths')
+    ik = platform_ik(mech, fk.q, fk.R)
+    mismatch = np.max(np.linalg.norm(ik.b - b, axis=-1), axis=-1)
+    good = fk.converged & ik.reachable.all(axis=-1) & (mismatch <= START_CONSISTENCY)
+    if not good.any():
+        worst = float(np.nanmin(np.where(fk.converged, mismatch, np.nan)))
+        return ('start_pose', 'no platform pose of the mechanism puts the AGVs at their '
+                f'measured positions (closest off by {worst:.3g} m)')
+    angle = np.linalg.norm(matrix_to_rotvec(fk.R), axis=-1)
+    k = int(np.argmin(np.where(good, angle, np.inf)))
+    return fk.q[k], fk.R[k], float(mismatch[k])
 
 
 #: the flags of the platform and its legs (the rest are AGV actuator limits)
@@ -491,6 +567,22 @@ class SetpointLimiter:
         """``out`` was published with stamp ``stamp_ns`` [ns]."""
         self.state = WheelState.of(out, stamp_ns)
 
+    def start_at(self, b: FloatArray, steer_angle: FloatArray, stamp_ns: int) -> None:
+        """Seed the last setpoint with a measured wheel state at rest.
+
+        Parameters
+        ----------
+        b : ndarray, shape (3, 3)
+            AGV positions (odometry), world [m].
+        steer_angle : ndarray, shape (3,)
+            Wheel headings (joint states), REP 103 [rad].
+        stamp_ns : int
+            Stamp of the seeded state, command time base [ns].
+        """
+        zero = np.zeros(3)
+        self.state = WheelState(int(stamp_ns), np.array(steer_angle, dtype=float), zero, zero,
+                                zero, np.array(b, dtype=float), np.zeros((3, 3)))
+
     @property
     def at_rest(self) -> bool:
         """True when the last published setpoint is at rest (or none was published)."""
@@ -572,6 +664,11 @@ class Supervisor:
     heading_seed : ndarray, shape (3,)
         Wheel headings (REP 103) [rad] assumed before the first command; the node sets it
         from the drivers' joint states. Read when the chain is made (first command).
+    odometry_timeout : float
+        Odometry older than this does not count as a measurement of where an AGV is [s]
+        (the node sets it to its ``driver_timeout``).
+    started : bool
+        A setpoint was published (the base started).
     state, code, reason
         Current status (:class:`State`, machine code, sentence).
     received, rejected : int
@@ -587,6 +684,12 @@ class Supervisor:
         self.limiter = SetpointLimiter(SetpointLimits.from_config(config), config.chain.agv)
         self.stepper: ChainStepper | None = None
         self.heading_seed: FloatArray = np.zeros(3)
+        self.odometry_timeout = 0.5
+        self.odom_b = np.zeros((3, 3))  # last measured AGV positions, world [m]
+        self.odom_speed = np.zeros(3)  # and speeds [m/s]
+        self.odom_wall = np.full(3, -np.inf)  # their arrival, monotonic wall time [s]
+        self.start_b: FloatArray | None = None  # the positions the base started from [m]
+        self.started = False
         self.state = State.OK
         self.code = ''
         self.reason = 'waiting for the first command'
@@ -608,6 +711,8 @@ class Supervisor:
         self.rejected += 1
         if self.code != code:
             self.log.append(('warn', f'command refused ({code}): {reason}'))
+        if not self.started:
+            self._unstart()  # nothing published: the next command decides the start again
         self.governor.refuse()
         self._set(State.REJECTED, code, reason)
         return _STATUS
@@ -622,7 +727,95 @@ class Supervisor:
             self.stepper = self.config.chain_stepper(np.array(self.heading_seed, dtype=float))
         return self.stepper
 
+    # -- the start --------------------------------------------------------------------------
+    def _unstart(self) -> None:
+        """Back to the state before any start decision (keeps a stop request)."""
+        stop = self.governor.stop_requested
+        self.governor = Governor(self.config.governor)
+        self.governor.stop_requested = stop
+        self.limiter.state = None
+        self.stepper = None
+        self.start_b = None
+
+    def _start(self, t: float, wall: float) -> tuple[str, str] | None:
+        """Decide where the base starts, at the first command (time ``t`` [s], arrival at
+        monotonic ``wall`` [s]); ``(code, reason)`` when it cannot start.
+
+        No fresh odometry at all: as before (the first command's pose). Every AGV fresh and
+        at rest: HOLD at the pose measured from them (:func:`measured_pose`), the limiter
+        seeded with the measured wheel state, one tick before ``t``. Otherwise refused:
+        ``start_unknown`` (some AGVs measured, others not), ``start_moving``,
+        ``start_pose`` (forward kinematics failed or inconsistent positions) or the code of
+        the measured pose's own problem (:func:`assess` at rest there).
+        """
+        self._unstart()
+        fresh = wall - self.odom_wall <= self.odometry_timeout
+        if not fresh.any() or self.governor.stop_requested:
+            return None  # (stopped: the command is not executed, nothing starts)
+        if not fresh.all():
+            return ('start_unknown', f'AGV(s) {_legs(fresh)} report odometry, AGV(s) '
+                    f'{_legs(~fresh)} not: where the base stands is unknown')
+        moving = self.odom_speed >= self.config.chain.agv.hold_speed
+        if moving.any():
+            return ('start_moving', f'AGV(s) {_legs(moving)} still moving '
+                    f'({float(np.max(self.odom_speed)):.3f} m/s): waiting for them to stop')
+        found = measured_pose(self.config.chain.mechanism, self.odom_b)
+        if len(found) == 2:
+            return found
+        q, R, mismatch = found
+        t0 = t - 1.0 / self.tick_rate
+        self.governor.start_at(q, R, t0)
+        rest = self.governor.executed
+        assert rest is not None
+        problem = check_command(self.config, rest, self.chain().heading)
+        if problem is not None:
+            self._unstart()
+            return problem[0], f'the base stands at a pose that fails: {problem[1]}'
+        b = self.odom_b.copy()
+        b[:, 2] = 0.0
+        self.limiter.start_at(b, self.heading_seed, round(t0 * 1e9))
+        self.start_b = b
+        self.log.append(('info', 'starting from the measured pose: q = ('
+                         + ', '.join(f'{v:.4f}' for v in q) + f') m, rotation '
+                         f'{math.degrees(float(np.linalg.norm(matrix_to_rotvec(R)))):.2f} '
+                         f'deg (AGVs matched within {mismatch:.1e} m)'))
+        return None
+
+    def _start_problem(self, out: ChainOutputs) -> tuple[str, str] | None:
+        """The first setpoint ``out`` asks an AGV with fresh odometry to be more than
+        :data:`START_TOLERANCE` from where it is: ``('start_position', reason)``."""
+        fresh = self.last_command_wall - self.odom_wall <= self.odometry_timeout
+        if not fresh.any():
+            return None
+        gap = np.where(fresh, np.linalg.norm((out.b - self.odom_b)[:, :2], axis=-1), 0.0)
+        far = gap > START_TOLERANCE
+        if far.any():
+            return ('start_position', f'the first setpoint of AGV(s) {_legs(far)} is '
+                    f'{float(np.max(gap)):.3f} m from its measured position (more than '
+                    f'{START_TOLERANCE:g} m)')
+        return None
+
     # -- inputs -----------------------------------------------------------------------------
+    def odometry(self, k: int, position: FloatArray, velocity: FloatArray, wall: float) -> None:
+        """Odometry of AGV ``k`` (0..2) arrived at monotonic wall time ``wall`` [s].
+
+        Parameters
+        ----------
+        k : int
+            AGV index (0-based).
+        position : ndarray, shape (3,)
+            Its reference point, world [m].
+        velocity : ndarray, shape (3,)
+            Its velocity, world [m/s] (the horizontal part counts).
+        wall : float
+            Arrival time [s].
+        """
+        p, v = np.asarray(position, dtype=float), np.asarray(velocity, dtype=float)
+        if np.isfinite(p).all() and np.isfinite(v).all():
+            self.odom_b[k] = p
+            self.odom_speed[k] = math.hypot(float(v[0]), float(v[1]))
+            self.odom_wall[k] = wall
+
     def command(self, stamp_ns: int, q: FloatArray, quat: FloatArray, vectors: FloatArray,
                 motion: Callable[[FloatArray], PlatformMotion], wall: float,
                 clock_ns: int | None = None) -> Outcome:
@@ -677,6 +870,10 @@ class Supervisor:
         return outcome
 
     def _execute(self, cmd: PlatformMotion, stamp_ns: int) -> Outcome:
+        if not self.started:
+            problem = self._start(cmd.t, self.last_command_wall)
+            if problem is not None:
+                return self._refuse(*problem)
         gov = self.governor
         problem = gov.gap_problem(cmd)
         if problem is not None:
@@ -724,6 +921,10 @@ class Supervisor:
         published, _ = (out, True) if track else self.limiter.limit(out, stamp_ns)
         if published is not out and not published.all_finite():  # (assess checked out)
             return self._refuse('non_finite_result', 'a limited setpoint was not finite')
+        if not self.started:
+            problem = self._start_problem(published)
+            if problem is not None:
+                return self._refuse(*problem)
         self.stepper = trial
         gov.accepted(motion)
         self._published(published, stamp_ns)
@@ -737,6 +938,7 @@ class Supervisor:
     def _published(self, out: ChainOutputs, stamp_ns: int) -> None:
         self.limiter.commit(out, stamp_ns)
         self.last_outputs = out
+        self.started = True
 
     def stop(self) -> None:
         """``/platform/stop``: soft stop, commands ignored until :meth:`resume`."""

@@ -19,11 +19,12 @@ from hypothesis import strategies as st
 from agvpm_bringup.config import SuiteConfig, default_params_file
 from agvpm_bringup.governor import Mode, PlatformMotion
 from agvpm_bringup.safety import (ChainOutputs, SetpointLimiter, SetpointLimits, SetpointMode,
-                                  State, Supervisor, WheelState, assess, fork, solve)
+                                  State, Supervisor, WheelState, assess, fork, measured_pose,
+                                  solve)
 from agvpm_dynamics.chain import solve_trajectory
-from agvpm_kinematics import paper_maneuver_1, paper_maneuver_2
+from agvpm_kinematics import paper_maneuver_1, paper_maneuver_2, platform_ik
 from agvpm_kinematics.maneuvers import height_for_leg_angle, segment
-from agvpm_kinematics.rotation import matrix_to_quat, quat_to_matrix
+from agvpm_kinematics.rotation import matrix_to_quat, quat_to_matrix, rotvec_to_matrix
 
 CONFIG = SuiteConfig.from_yaml(default_params_file())
 LIMITS = SetpointLimits.from_config(CONFIG)
@@ -496,3 +497,134 @@ def test_a_stamp_from_the_future_is_refused_in_every_mode() -> None:
         args = command(later, k, t0_ns=T0_NS + 4 * 10 ** 9)
         sup.command(*args, 4.0 + float(later.t[k]), clock_ns=args[0])
     assert sup.rejected == 3 and sup.governor.mode in (Mode.BLEND, Mode.TRACK)
+
+
+# -- the start of a restarted controller -------------------------------------------------------
+
+def test_measured_pose_inverts_the_inverse_kinematics() -> None:
+    """FK of the AGV positions of random poses near the start pose gives the pose back
+    (independent: the inverse kinematics that made the positions)."""
+    rng = np.random.default_rng(11)
+    mech = CONFIG.chain.mechanism
+    h0 = height_for_leg_angle(mech)
+    for _ in range(20):
+        q = np.array([*rng.uniform(-1.0, 1.0, 2), h0 + rng.uniform(-0.01, 0.01)])
+        R = rotvec_to_matrix(rng.uniform(-0.15, 0.15, 3))
+        b = platform_ik(mech, q, R).b
+        q_m, R_m, mismatch = measured_pose(mech, b)
+        assert np.abs(q_m - q).max() < 1e-9 and np.abs(R_m - R).max() < 1e-9
+        assert mismatch < 1e-9
+
+
+def _stopped_at(traj, k: int, sup: Supervisor, wall: float,  # type: ignore[no-untyped-def]
+                speed: float = 0.0) -> np.ndarray:
+    """The AGVs stopped where sample k of ``traj`` put them, wheels at its headings: their
+    odometry and joint states fed to ``sup`` at ``wall``; returns their positions (3, 3)."""
+    out = _chain_outputs(traj)[k]
+    b = out.b.copy()
+    for i in range(3):
+        sup.odometry(i, b[i], np.array([speed, 0.0, 0.0]), wall)
+    sup.heading_seed = out.steer_angle.copy()
+    return b
+
+
+def _seeded_sample(t: float, b: np.ndarray, steer: np.ndarray, first: ChainOutputs
+                   ) -> tuple[float, int, ChainOutputs]:
+    """The measured wheel state (at rest at ``b`` with headings ``steer``) as a sample
+    published at ``t``, for step_ratios."""
+    zero = np.zeros(3)
+    return (t, int(SetpointMode.HOLD), dataclasses.replace(
+        first, b=b, b_dot=np.zeros((3, 3)), steer_angle=steer, steer_rate=zero,
+        drive_rate=zero, drive_acceleration=zero))
+
+
+def test_a_restart_starts_from_the_measured_pose_and_blends_within_the_limits() -> None:
+    """The AGVs stopped at the pose of t = 2 s of maneuver 1 (mid-move); the commands resume
+    at t = 2.3 s (0.42 m further). The first setpoint is where the AGVs are, the setpoint
+    stream keeps the limits from their measured state on, and the base blends into the
+    stream (the reference without odometry: the first setpoint at the command's pose)."""
+    traj = paper_maneuver_1(CONFIG.chain.mechanism, rate_hz=100.0, duration=10.0)
+    k_stop, k_resume = 200, 230
+    # today's start, without odometry: at the first command's pose, 0.42 m away
+    ref = Harness()
+    b_stop = _stopped_at(traj, k_stop, Supervisor(CONFIG), 0.0)
+    ref.send(float(traj.t[k_resume]), command(traj, k_resume))
+    gap_ref = np.linalg.norm((ref.samples[0][2].b - b_stop)[:, :2], axis=1)
+    assert gap_ref.min() > 0.3, gap_ref
+    # with the odometry of the stopped AGVs
+    h = Harness()
+    h.run_until(float(traj.t[k_resume]) - 0.05)
+    assert not h.samples  # before the first command nothing is published
+    b_stop = _stopped_at(traj, k_stop, h.sup, h.wall)
+    sent = 0
+    for k in range(k_resume, len(traj.t)):
+        wall = float(traj.t[k])
+        if sent % 2 == 0:  # the drivers' odometry at 50 Hz, still at rest
+            for i in range(3):
+                h.sup.odometry(i, b_stop[i], np.zeros(3), wall)
+        h.send(wall, command(traj, k))
+        sent += 1
+        if k == k_resume:
+            assert h.sup.governor.mode == Mode.BLEND and h.sup.code == 'blending'
+            assert len(h.samples) == 1
+            t_first, _, first = h.samples[0]
+            # the seeded state: one controller tick before the first command
+            seeded = _seeded_sample(t_first - 0.01, b_stop, h.sup.heading_seed, first)
+    gap = np.linalg.norm((first.b - b_stop)[:, :2], axis=1)
+    assert gap.max() < 1e-6, gap
+    assert np.array_equal(first.steer_angle, seeded[2].steer_angle)
+    worst = step_ratios([seeded, *h.samples], LIMITS)
+    assert max(v for k, v in worst.items() if k != 'presteer') <= 1.0 + 1e-9, worst
+    assert worst['presteer'] <= LIMITS.max_steer_rate * 0.01 + 1e-9, worst
+    assert h.sup.rejected == 0
+    assert h.sup.governor.mode == Mode.TRACK and h.sup.code == ''
+    assert np.linalg.norm(h.sup.governor.executed.q - traj.q[-1]) < 1e-9
+
+
+def test_a_restart_refuses_to_start_where_it_cannot_tell_the_pose() -> None:
+    """Inconsistent positions (FK fails), AGVs still moving, one driver without odometry:
+    refused with a reason, nothing published, and the base starts once the AGVs are
+    measured consistently at rest."""
+    traj = paper_maneuver_1(CONFIG.chain.mechanism, rate_hz=100.0, duration=4.0)
+    h = Harness()
+    b = _stopped_at(traj, 200, h.sup, 0.0)
+    h.sup.odometry(0, b[0] + [0.6, 0.0, 0.0], np.zeros(3), 0.0)  # 0.6 m off: no mechanism
+    h.send(0.01, command(traj, 210))
+    assert h.sup.code == 'start_pose' and h.sup.state == State.REJECTED
+    assert 'inconsistent with the fixed leg lengths' in h.sup.reason
+    _stopped_at(traj, 200, h.sup, 0.02, speed=2 * CONFIG.chain.agv.hold_speed)
+    h.send(0.03, command(traj, 211))
+    assert h.sup.code == 'start_moving'
+    _stopped_at(traj, 200, h.sup, 0.04)
+    h.sup.odom_wall[2] = -10.0  # driver 3's last odometry is old
+    h.send(0.05, command(traj, 212))
+    assert h.sup.code == 'start_unknown' and 'AGV(s) 3 not' in h.sup.reason
+    h.run_until(0.5)
+    assert not h.samples and h.sup.governor.mode == Mode.IDLE and h.sup.rejected == 3
+    _stopped_at(traj, 200, h.sup, 0.5)
+    h.send(0.51, command(traj, 213))
+    assert h.sup.rejected == 3 and len(h.samples) == 1
+    assert np.linalg.norm((h.samples[0][2].b - b)[:, :2], axis=1).max() < 1e-6
+
+
+def test_a_first_setpoint_far_from_the_odometry_is_refused(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The last net: a start whose first setpoint is 5 cm from an AGV's odometry (here a
+    forward kinematics made to be off by 5 cm) is refused, and nothing is published."""
+    import agvpm_bringup.safety as safety
+
+    real = safety.measured_pose
+
+    def off(mech, b):  # type: ignore[no-untyped-def]
+        q, R, mismatch = real(mech, b)
+        return q + np.array([0.05, 0.0, 0.0]), R, mismatch
+
+    monkeypatch.setattr(safety, 'measured_pose', off)
+    traj = paper_maneuver_1(CONFIG.chain.mechanism, rate_hz=100.0, duration=4.0)
+    h = Harness()
+    _stopped_at(traj, 200, h.sup, 0.0)
+    h.send(0.01, command(traj, 210))
+    assert h.sup.code == 'start_position' and not h.samples, h.sup.reason
+    assert '0.050 m from its measured position' in h.sup.reason
+    h.run_until(0.3)
+    assert not h.samples and h.sup.governor.mode == Mode.IDLE
