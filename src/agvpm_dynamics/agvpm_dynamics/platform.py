@@ -169,8 +169,9 @@ class LegForces:
     -----
     For batches the per-leg arrays are views on component-major storage
     (``force_on_agv[..., i, 0]`` is contiguous over the samples), not C-contiguous blocks;
-    use ``np.ascontiguousarray`` where a C layout is needed. The unused revolute moment is a
-    zero array (``moment_on_platform`` for ``ball_top``, ``moment_on_agv`` otherwise).
+    use ``np.ascontiguousarray`` where a C layout is needed; they share one memory block,
+    which lives as long as any of them does. The unused revolute moment is a zero array
+    (``moment_on_platform`` for ``ball_top``, ``moment_on_agv`` otherwise).
     """
 
     force_on_agv: FloatArray
@@ -531,14 +532,11 @@ def platform_inverse_dynamics(
                                    for a in vecs)
     # Component-major storage (component, leg, sample), returned as transposed views: the
     # chunks are written with contiguous copies.
-    force: FloatArray = np.empty((3, 3, n))
-    force_on_agv: FloatArray = np.empty((3, 3, n))
-    moment: FloatArray = np.empty((3, 3, n))
-    axial: FloatArray = np.empty((3, n))
-    transverse: FloatArray = np.empty((3, n))
-    normal: FloatArray = np.empty((3, n))
-    mu: FloatArray = np.empty((3, n))
-    condition: FloatArray = np.empty(n)
+    # One memory block for all results (cheaper first touch than separate arrays).
+    block: FloatArray = np.empty((40, n))
+    force, force_on_agv, moment = (block[9 * i:9 * i + 9].reshape(3, 3, n) for i in range(3))
+    axial, transverse, normal, mu = (block[27 + 3 * i:30 + 3 * i] for i in range(4))
+    condition: FloatArray = block[39]
     with np.errstate(divide='ignore', invalid='ignore'):
         for start in range(0, n, _CHUNK):
             c = slice(start, min(start + _CHUNK, n))

@@ -152,8 +152,9 @@ class PlatformIK:
     -----
     For batches the arrays are views on component-major storage (``b[..., 0]`` is
     contiguous), not C-contiguous ``S + (3, 3)`` blocks; use ``np.ascontiguousarray`` where
-    a C layout is needed. For ``ball_top`` batches ``x_leg`` is a read-only broadcast of
-    ``Mechanism.joint_axis`` (it does not depend on the pose).
+    a C layout is needed. All arrays of one batch share one memory block, which lives as long
+    as any of them does (copy a field to keep it alone). For ``ball_top`` batches ``x_leg``
+    is a read-only broadcast of ``Mechanism.joint_axis`` (it does not depend on the pose).
     """
 
     p_abs: NDArray[np.float64]
@@ -510,8 +511,13 @@ def _batched(mech: Mechanism, ball_top: bool, shape: tuple[int, ...], q: NDArray
     vec_names = ['p', 'top', 'b', 'r'] + ([] if ball_top else ['x']) + ['y', 'z']
     vec_names += ['bd', 'bdd', 'bddd'][:n_levels]
     sca_names = ['gd', 'gdd', 'gddd'][:n_levels] + ['gamma', 'elevation']
-    outv = {key: np.empty((3, 3, n_total)) for key in vec_names}
-    outs = {key: np.empty((3, n_total)) for key in sca_names}
+    # All results in one block: its first touch (page faults) costs less than that of
+    # many separate arrays.
+    block = np.empty((9 * len(vec_names) + 3 * len(sca_names), n_total))
+    outv = {key: block[9 * i:9 * i + 9].reshape(3, 3, n_total)
+            for i, key in enumerate(vec_names)}
+    base = 9 * len(vec_names)
+    outs = {key: block[base + 3 * i:base + 3 * i + 3] for i, key in enumerate(sca_names)}
     reachable = np.empty((3, n_total), dtype=bool)
     core = _core_ball_top if ball_top else _core_ball_bottom
     for i0 in range(0, n_total, chunk):
