@@ -13,6 +13,7 @@ Usage: python bench/bench_chain.py [--samples N] [--repeats K] [--layout ball_to
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 
@@ -24,14 +25,22 @@ from agvpm_dynamics.chain import ChainConfig, ChainStepper, solve_trajectory
 from agvpm_kinematics import Mechanism, paper_maneuver_1, platform_ik
 
 
-def _best(fn, repeats: int) -> float:
+def _load() -> str:
+    if not hasattr(os, 'getloadavg'):
+        return 'n/a'
+    return ' '.join(f'{x:.2f}' for x in os.getloadavg())
+
+
+def _best(fn, repeats: int) -> tuple[float, float]:
+    """Best wall-clock time of ``fn()`` and best thread CPU time, over ``repeats`` runs."""
     fn()  # warm up (allocations, caches)
-    times = []
+    times, cpu = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.thread_time()
         fn()
+        cpu.append(time.thread_time() - start_cpu)
         times.append(time.perf_counter() - start)
-    return min(times)
+    return min(times), min(cpu)
 
 
 def main() -> None:
@@ -48,8 +57,9 @@ def main() -> None:
     traj = paper_maneuver_1(mech, rate_hz=(args.samples - 1) / duration, duration=duration)
     n = len(traj.t)
 
+    print(f'load average {_load()}')
     # ---- batched
-    total = _best(lambda: solve_trajectory(config, traj), args.repeats)
+    total, total_cpu = _best(lambda: solve_trajectory(config, traj), args.repeats)
     ik = platform_ik(mech, traj.q, traj.R, traj.q_dot, traj.omega, traj.q_ddot,
                      traj.omega_dot, traj.q_dddot, traj.omega_ddot)
     forces = platform_inverse_dynamics(mech, config.platform, ik, traj.R, traj.omega,
@@ -68,10 +78,12 @@ def main() -> None:
     }
     print(f'batched, {n} samples, layout {args.layout} (best of {args.repeats}):')
     print(f'  full chain          {total * 1e3:8.1f} ms  {n / total:12,.0f} samples/s'
-          f'  (target >= 1,000,000: {"met" if n / total >= 1e6 else "NOT met"})')
+          f'  (target >= 1,000,000: {"met" if n / total >= 1e6 else "NOT met"})'
+          f'  cpu {total_cpu * 1e3:7.1f} ms')
     for name, fn in stages.items():
-        t = _best(fn, args.repeats)
-        print(f'  {name:26s}{t * 1e3:8.1f} ms  {n / t:12,.0f} samples/s')
+        t, t_cpu = _best(fn, args.repeats)
+        print(f'  {name:26s}{t * 1e3:8.1f} ms  {n / t:12,.0f} samples/s'
+              f'  cpu {t_cpu * 1e3:7.1f} ms')
 
     # ---- streaming
     k = np.linspace(0, n - 1, args.steps).astype(int)
@@ -81,16 +93,19 @@ def main() -> None:
     samples = [(traj.q[i], traj.R[i], traj.q_dot[i], traj.omega[i], traj.q_ddot[i],
                 traj.omega_dot[i], traj.q_dddot[i], traj.omega_ddot[i]) for i in k]
     times = []
+    start_cpu = time.thread_time()
     for j, s in enumerate(samples):
         start = time.perf_counter()
         stepper.step(dt_k[j], *s)
         times.append(time.perf_counter() - start)
+    step_cpu = (time.thread_time() - start_cpu) / len(samples)
     times = times[10:]
     median = statistics.median(times)
     p99 = float(np.percentile(times, 99))
     print(f'single sample, ChainStepper.step ({len(times)} calls):')
     print(f'  full chain          median {median * 1e6:7.1f} us  p99 {p99 * 1e6:7.1f} us'
-          f'  (target < 100 us: {"met" if median < 100e-6 else "NOT met"})')
+          f'  (target < 100 us: {"met" if median < 100e-6 else "NOT met"})'
+          f'  cpu {step_cpu * 1e6:7.1f} us/call')
 
     one = samples[len(samples) // 2]
     ik1 = platform_ik(mech, *one[:6], one[6], one[7])
@@ -114,6 +129,8 @@ def main() -> None:
             fn()
             ts.append(time.perf_counter() - start)
         print(f'  {name:26s}median {statistics.median(ts) * 1e6:7.1f} us')
+    print(f'load average after: {_load()}; cpu: thread CPU time (best run, mean per call), '
+          'which waiting for a busy CPU does not inflate')
 
 
 if __name__ == '__main__':

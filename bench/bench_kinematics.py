@@ -31,25 +31,29 @@ else:
     AGV_IMPORT_ERROR = None
 
 
-def _batch_times(fn: Callable[[], object], repeats: int) -> list[float]:
+def _batch_times(fn: Callable[[], object], repeats: int) -> tuple[list[float], list[float]]:
+    """Wall-clock and thread CPU times of ``fn()``, one per run."""
     fn()  # warm up
-    out = []
+    out, cpu = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.thread_time()
         fn()
+        cpu.append(time.thread_time() - start_cpu)
         out.append(time.perf_counter() - start)
-    return out
+    return out, cpu
 
 
-def _single_median(fn: Callable[[], object], calls: int) -> float:
+def _single_median(fn: Callable[[], object], calls: int) -> tuple[float, float]:
+    """Median wall-clock time of one call, and the mean thread CPU time per call."""
     for _ in range(100):
         fn()
     out = []
+    start_cpu = time.thread_time()
     for _ in range(calls):
         start = time.perf_counter()
         fn()
         out.append(time.perf_counter() - start)
-    return statistics.median(out)
+    return statistics.median(out), (time.thread_time() - start_cpu) / calls
 
 
 def _ik(mech: Mechanism, traj: Trajectory, k: slice | int) -> PlatformIK:
@@ -98,17 +102,22 @@ def main() -> None:
             single['platform IK + AGV IK'] = partial(_both, mech, traj, mid, params, dt, False)
         print(f'\n{layout}: batched, {n} samples (best / median of {args.repeats} runs)')
         for name, fn in batched.items():
-            ts = _batch_times(fn, args.repeats)
+            ts, cpu = _batch_times(fn, args.repeats)
             best, med = min(ts), statistics.median(ts)
             print(f'  {name:28s} {best * 1e3:7.1f} / {med * 1e3:7.1f} ms'
                   f'  {n / best:12,.0f} / {n / med:12,.0f} samples/s'
-                  f'  (>= 2e6/s at the median: {"met" if n / med >= 2e6 else "NOT met"})')
+                  f'  (>= 2e6/s at the median: {"met" if n / med >= 2e6 else "NOT met"})'
+                  f'  cpu {statistics.median(cpu) * 1e3:7.1f} ms')
         print(f'{layout}: single sample (median of {args.calls} calls)')
         for name, fn in single.items():
-            med = _single_median(fn, args.calls)
+            med, cpu_call = _single_median(fn, args.calls)
             print(f'  {name:28s} {med * 1e6:7.1f} us'
-                  f'  (< 50 us: {"met" if med < 50e-6 else "NOT met"})')
-    print('\nnote: each 100,000-sample platform IK call writes ~70 MB of fresh output arrays; '
+                  f'  (< 50 us: {"met" if med < 50e-6 else "NOT met"})'
+                  f'  cpu {cpu_call * 1e6:7.1f} us/call')
+    load = os.getloadavg()[0] if hasattr(os, 'getloadavg') else float('nan')
+    print(f'\nload average after: {load:.2f}; cpu: thread CPU time (median per run, mean per '
+          'call), which waiting for a busy CPU does not inflate')
+    print('note: each 100,000-sample platform IK call writes ~70 MB of fresh output arrays; '
           'their first touch (page faults) is part of the batched figures.')
 
 
