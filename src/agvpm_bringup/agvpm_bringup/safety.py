@@ -688,6 +688,7 @@ class Supervisor:
         self.odom_b = np.zeros((3, 3))  # last measured AGV positions, world [m]
         self.odom_speed = np.zeros(3)  # and speeds [m/s]
         self.odom_wall = np.full(3, -np.inf)  # their arrival, monotonic wall time [s]
+        self.heading_wall = np.full(3, -np.inf)  # arrival of the joint states [s]
         self.start_b: FloatArray | None = None  # the positions the base started from [m]
         self.started = False
         self.state = State.OK
@@ -741,17 +742,23 @@ class Supervisor:
         """Decide where the base starts, at the first command (time ``t`` [s], arrival at
         monotonic ``wall`` [s]); ``(code, reason)`` when it cannot start.
 
-        No fresh odometry at all: as before (the first command's pose). Every AGV fresh and
-        at rest: HOLD at the pose measured from them (:func:`measured_pose`), the limiter
-        seeded with the measured wheel state, one tick before ``t``. Otherwise refused:
+        No fresh odometry at all: as before (the first command's pose; a fresh start, the
+        drivers home at their first setpoint -- or odometry not received yet, which the
+        controller cannot tell apart: see the README's limits). Every AGV fresh (odometry and
+        joint states) and at rest: HOLD at the pose measured from them
+        (:func:`measured_pose`), the limiter seeded with the measured wheel state, one tick
+        before ``t``. Otherwise refused:
         ``start_unknown`` (some AGVs measured, others not), ``start_moving``,
         ``start_pose`` (forward kinematics failed or inconsistent positions) or the code of
         the measured pose's own problem (:func:`assess` at rest there).
         """
         self._unstart()
         fresh = wall - self.odom_wall <= self.odometry_timeout
-        if not fresh.any() or self.governor.stop_requested:
-            return None  # (stopped: the command is not executed, nothing starts)
+        if self.governor.stop_requested:
+            return None  # the command is not executed, nothing starts
+        if not fresh.any():
+            return None
+        fresh &= wall - self.heading_wall <= self.odometry_timeout
         if not fresh.all():
             return ('start_unknown', f'AGV(s) {_legs(fresh)} report odometry, AGV(s) '
                     f'{_legs(~fresh)} not: where the base stands is unknown')
@@ -815,6 +822,14 @@ class Supervisor:
             self.odom_b[k] = p
             self.odom_speed[k] = math.hypot(float(v[0]), float(v[1]))
             self.odom_wall[k] = wall
+
+    def joint_state(self, k: int, steer_angle: float, wall: float) -> None:
+        """Wheel heading of AGV ``k`` (0..2), REP 103 [rad], arrived at ``wall`` [s]: seeds
+        :attr:`heading_seed` (a non-finite value is ignored)."""
+        if math.isfinite(steer_angle):
+            self.heading_seed[k] = float(steer_angle)
+            self.heading_wall[k] = wall
+
 
     def command(self, stamp_ns: int, q: FloatArray, quat: FloatArray, vectors: FloatArray,
                 motion: Callable[[FloatArray], PlatformMotion], wall: float,

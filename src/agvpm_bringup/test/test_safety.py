@@ -524,7 +524,7 @@ def _stopped_at(traj, k: int, sup: Supervisor, wall: float,  # type: ignore[no-u
     b = out.b.copy()
     for i in range(3):
         sup.odometry(i, b[i], np.array([speed, 0.0, 0.0]), wall)
-    sup.heading_seed = out.steer_angle.copy()
+        sup.joint_state(i, float(out.steer_angle[i]), wall)
     return b
 
 
@@ -562,6 +562,7 @@ def test_a_restart_starts_from_the_measured_pose_and_blends_within_the_limits() 
         if sent % 2 == 0:  # the drivers' odometry at 50 Hz, still at rest
             for i in range(3):
                 h.sup.odometry(i, b_stop[i], np.zeros(3), wall)
+                h.sup.joint_state(i, float(h.sup.heading_seed[i]), wall)
         h.send(wall, command(traj, k))
         sent += 1
         if k == k_resume:
@@ -628,3 +629,21 @@ def test_a_first_setpoint_far_from_the_odometry_is_refused(
     assert '0.050 m from its measured position' in h.sup.reason
     h.run_until(0.3)
     assert not h.samples and h.sup.governor.mode == Mode.IDLE
+
+
+def test_without_odometry_the_base_starts_at_the_command_and_stale_headings_refuse() -> None:
+    """No odometry at all (a fresh start: the drivers home at their first setpoint): the
+    first setpoint is the command's own, as before. Fresh odometry with joint states of 1 s
+    ago: the wheel state is not known (``start_unknown``)."""
+    traj = paper_maneuver_1(CONFIG.chain.mechanism, rate_hz=100.0, duration=4.0)
+    h = Harness()
+    h.send(0.01, command(traj, 1))
+    ik = platform_ik(CONFIG.chain.mechanism, traj.q[1], traj.R[1])
+    assert h.sup.rejected == 0 and len(h.samples) == 1
+    assert np.abs(h.samples[0][2].b - ik.b).max() < 1e-12
+    h = Harness()
+    _stopped_at(traj, 200, h.sup, 0.0)
+    for i in range(3):
+        h.sup.odometry(i, h.sup.odom_b[i], np.zeros(3), 1.0)
+    h.send(1.01, command(traj, 210))
+    assert h.sup.code == 'start_unknown' and not h.samples
