@@ -18,6 +18,10 @@ blend) the setpoints are limited. Setpoints made on the controller's tick (brake
 stamped in the command stream's time base, continuing it, so that the setpoint stream has
 one time base.
 
+A controller started while the drivers already report odometry at rest (a restart) starts
+from where the AGVs stand: the pose measured from their odometry positions and joint-state
+headings (see :mod:`agvpm_bringup.safety`), and blends into the first command from there.
+
 The node is thin: messages to arrays, one call of :class:`agvpm_bringup.safety.Supervisor`
 (which holds every decision and the library chain), arrays to messages.
 """
@@ -47,8 +51,6 @@ from agvpm_bringup.nodes.params import declare_suite_parameters, parameter
 from agvpm_bringup.pose_filter import PoseDifferentiator
 from agvpm_bringup.safety import Outcome, Supervisor
 from agvpm_msgs.msg import AgvSetpoint, AgvTorque, LegLoad, MotionBaseStatus, PlatformCommand
-
-_LOG_LEVELS = ('info', 'warn', 'error')
 
 
 class Controller(Node):
@@ -80,6 +82,7 @@ class Controller(Node):
 
         self.sup = Supervisor(self.config, self.tick_rate)
         self.sup.heading_seed = np.full(3, math.radians(self.initial_heading))
+        self.sup.odometry_timeout = self.driver_timeout
         self.pose_filter = PoseDifferentiator(self.config.governor.quaternion_tolerance)
         self.driver_seen = [-math.inf] * 3
         self.driver_fault_reported = [False] * 3
@@ -113,7 +116,7 @@ class Controller(Node):
         self.create_subscription(PoseStamped, '/platform/pose', self.on_pose, command_qos)
         for i in (1, 2, 3):
             self.create_subscription(Odometry, f'/agv{i}/odom',
-                                     lambda _msg, k=i - 1: self._driver_alive(k), 10)
+                                     lambda msg, k=i - 1: self._on_odom(k, msg), 10)
             self.create_subscription(JointState, f'/agv{i}/joint_states',
                                      lambda msg, k=i - 1: self._on_joint_state(k, msg), 10)
         self.create_service(Trigger, '/platform/stop', self.on_stop)
@@ -173,9 +176,15 @@ class Controller(Node):
         if self.diagnostics_code != self.sup.code and now - self.last_diagnostics >= 0.1:
             self.on_diagnostics()
 
+    def _on_odom(self, k: int, msg: Odometry) -> None:
+        # the twist is in the child frame, which is parallel to world (see the driver)
+        self.sup.odometry(k, conv.vec(msg.pose.pose.position), conv.vec(msg.twist.twist.linear),
+                          time.monotonic())
+        self._driver_alive(k)
+
     def _on_joint_state(self, k: int, msg: JointState) -> None:
-        if msg.position and math.isfinite(msg.position[0]):
-            self.sup.heading_seed[k] = float(msg.position[0])
+        if msg.position:
+            self.sup.joint_state(k, float(msg.position[0]), time.monotonic())
 
     def on_stop(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         self._guarded(self.sup.stop)
@@ -194,7 +203,13 @@ class Controller(Node):
         """Log, then publish what the supervisor decided."""
         logger = self.get_logger()
         for level, text in self.sup.log:
-            getattr(logger, level if level in _LOG_LEVELS else 'info')(text)
+            # one call site per severity: rclpy refuses two severities from one line
+            if level == 'error':
+                logger.error(text)
+            elif level == 'warn':
+                logger.warning(text)
+            else:
+                logger.info(text)
         self.sup.log.clear()
         out = outcome.sample
         stamp = (command_stamp if outcome.from_command and command_stamp is not None
