@@ -689,7 +689,6 @@ class Supervisor:
         self.odom_speed = np.zeros(3)  # and speeds [m/s]
         self.odom_wall = np.full(3, -np.inf)  # their arrival, monotonic wall time [s]
         self.heading_wall = np.full(3, -np.inf)  # arrival of the joint states [s]
-        self.start_b: FloatArray | None = None  # the positions the base started from [m]
         self.started = False
         self.state = State.OK
         self.code = ''
@@ -736,7 +735,6 @@ class Supervisor:
         self.governor.stop_requested = stop
         self.limiter.state = None
         self.stepper = None
-        self.start_b = None
 
     def _start(self, t: float, wall: float) -> tuple[str, str] | None:
         """Decide where the base starts, at the first command (time ``t`` [s], arrival at
@@ -760,8 +758,9 @@ class Supervisor:
             return None
         fresh &= wall - self.heading_wall <= self.odometry_timeout
         if not fresh.all():
-            return ('start_unknown', f'AGV(s) {_legs(fresh)} report odometry, AGV(s) '
-                    f'{_legs(~fresh)} not: where the base stands is unknown')
+            return ('start_unknown', 'fresh odometry and joint states from AGV(s) '
+                    f'{_legs(fresh) or "none"}, AGV(s) {_legs(~fresh)} not: where the base '
+                    'stands is unknown')
         moving = self.odom_speed >= self.config.chain.agv.hold_speed
         if moving.any():
             return ('start_moving', f'AGV(s) {_legs(moving)} still moving '
@@ -781,7 +780,6 @@ class Supervisor:
         b = self.odom_b.copy()
         b[:, 2] = 0.0
         self.limiter.start_at(b, self.heading_seed, round(t0 * 1e9))
-        self.start_b = b
         self.log.append(('info', 'starting from the measured pose: q = ('
                          + ', '.join(f'{v:.4f}' for v in q) + f') m, rotation '
                          f'{math.degrees(float(np.linalg.norm(matrix_to_rotvec(R)))):.2f} '
