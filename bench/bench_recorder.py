@@ -188,8 +188,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--duration', type=float, default=20.0, help='publishing time [s]')
     parser.add_argument('--rate', type=float, default=1000.0, help='ticks per second [Hz]')
-    parser.add_argument('--depth', type=int, default=100,
-                        help='history depth of the publishers (suite contract: 100)')
+    parser.add_argument('--depth', type=int, default=5000,
+                        help='history depth of the publishers (the suite: 5000)')
     parser.add_argument('--queue-depth', type=int, default=None,
                         help='history depth of the subscriptions of the recorder and the '
                         'reference (default: the recorder\'s default; 5000 for the reference)')
