@@ -6,10 +6,11 @@ all three setpoints at the probe = setpoints and commands in the bag), no proces
 more than a few MiB, and the latency from a command's send time to the last of its three
 setpoints stays below a bound in every window of the run.
 
-At 100 Hz the suite must pass. At 1000 Hz it does not yet: the controller's command callback
-costs 0.7-1.0 ms of CPU per command on this machine (see ``bench/bench_latency.py
---profile-controller``), so the controller alone needs about a whole core, and its reader
-queue (keep-last 100) overflows; that run is an expected failure.
+At 100 Hz the suite must pass. At 1000 Hz it does not on two cores: the processes together
+need more CPU than the machine has (at 500 Hz the controller takes ~57 % of a core, each
+driver ~21 %, the observer ~20 %; one command costs the controller ~0.5 ms in-process, see
+``bench/bench_latency.py --profile-controller``), so a backlog builds until the queues
+overflow; that run is an expected failure (README, Benchmarks and limits).
 """
 
 from __future__ import annotations
@@ -74,8 +75,8 @@ def test_load_smoke_100hz(tmp_path: pathlib.Path) -> None:
     _check(_run(100.0, tmp_path))
 
 
-@pytest.mark.xfail(strict=False, reason='the controller needs about 0.7-1 ms of CPU per '
-                   'command: 1000 Hz does not hold on two cores (see the module)')
+@pytest.mark.xfail(strict=False, reason='the suite needs more CPU than two cores give at '
+                   '1000 Hz (see the module)')
 def test_load_smoke_1000hz(tmp_path: pathlib.Path) -> None:
     _check(_run(1000.0, tmp_path))
 
