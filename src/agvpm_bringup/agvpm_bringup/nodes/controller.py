@@ -99,9 +99,11 @@ class Controller(Node):
         # profile) for what a reliable reader must not lose: a reader (the recorder) starved
         # of CPU for seconds is repaired from the writer's history once it runs again. A
         # volatile writer frees acknowledged samples, so this costs memory only while a
-        # reader lags. Commands: a second's worth is kept for the controller itself.
+        # reader lags. Commands: 100 (0.1 s at 1 kHz, 1 s at 100 Hz): a controller that falls
+        # further behind loses the oldest commands rather than executing them late (the
+        # setpoint limiter keeps the setpoints smooth across the gap).
         qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
-        command_qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        command_qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         self.setpoint_pubs = [self.create_publisher(AgvSetpoint, f'/agv{i}/setpoint', qos)
                               for i in (1, 2, 3)]
         self.torque_pubs = [self.create_publisher(AgvTorque, f'/agv{i}/torque', qos)
