@@ -209,8 +209,9 @@ def test_a_restarted_controller_starts_from_where_the_agvs_stopped() -> None:
             if all(len(e) >= 5 and float(np.median(e)) < TRACKING_TOLERANCE for e in errs):
                 t_on = float(w - t_restart)
                 break
-        # the median odometry-to-setpoint distance of the worst AGV, per 0.5 s window
-        medians = [max(float(np.median(e)) if len(e) >= 5 else math.inf
+        # the median odometry-to-setpoint distance of the worst AGV, per 0.5 s window (at
+        # least 3 pairs: a base holding at rest publishes its setpoints at 10 Hz only)
+        medians = [max(float(np.median(e)) if len(e) >= 3 else math.inf
                        for e in (tracking_error(i, w, w + 0.5) for i in AGVS))
                    for w in np.arange(t_restart, t_end - 0.49, 0.5)]
         worst_error = max(medians)
