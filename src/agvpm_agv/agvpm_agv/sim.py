@@ -20,7 +20,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .dynamics import agv_inverse_dynamics, drive_inertia, steer_inertia
+from .dynamics import _coefficients, agv_inverse_dynamics, drive_inertia, steer_inertia
 from .kinematics import AgvMotion
 from .params import AgvLimits, AgvParams
 
@@ -167,6 +167,44 @@ def _approach_rate(
     return np.minimum(np.where(err <= knee, gain * err, far), err / dt)
 
 
+def _approach_rate_one(err: float, gain: float, acc: float, dt: float) -> float:
+    """:func:`_approach_rate` of one error on Python floats (same operations)."""
+    knee = acc / gain**2
+    if err <= knee:
+        speed = gain * err
+    else:
+        speed = acc * (math.sqrt((0.5 * dt) ** 2 + 2.0 * max(err - 0.5 * knee, 0.0) / acc)
+                       - 0.5 * dt)
+    return min(speed, err / dt)
+
+
+def _sign(x: float) -> float:
+    return 1.0 if x > 0.0 else -1.0 if x < 0.0 else 0.0
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    """np.clip of one float, min(max(x, lo), hi) (hi wins if lo > hi); NaN in, NaN out."""
+    if math.isnan(x) or math.isnan(lo) or math.isnan(hi):
+        return math.nan
+    return min(max(x, lo), hi)
+
+
+def _nan_to_num(x: float) -> float:
+    """np.nan_to_num of one float."""
+    if math.isnan(x):
+        return 0.0
+    if math.isinf(x):
+        return math.copysign(_FLOAT_MAX, x)
+    return x
+
+
+_FLOAT_MAX = float(np.finfo(np.float64).max)
+
+
+def _all_floats(*values: object) -> bool:
+    return all(type(v) is float or type(v) is int for v in values)
+
+
 class SimulatedAgv(AgvHardware):
     """Simulated synchro-drive AGVs: rate- and acceleration-limited actuators.
 
@@ -238,6 +276,7 @@ class SimulatedAgv(AgvHardware):
         self._drive_angle = np.zeros(self.shape)
         self._drive_rate = self._batch('drive_rate', drive_rate)
         self._leg_force = np.zeros(self.shape + (3,))
+        self._scalar_force_finite = True  # the float path of update() applies (one AGV)
         self._time = 0.0
         self._last_command_time = 0.0
         self._stopped = True
@@ -260,6 +299,7 @@ class SimulatedAgv(AgvHardware):
         """Set the force each leg applies to its AGV at b_i, world, shape S + (3,) [N]."""
         force = np.asarray(leg_force, dtype=np.float64)
         self._leg_force = np.array(np.broadcast_to(force, self.shape + (3,)))
+        self._scalar_force_finite = bool(np.isfinite(self._leg_force).all())
 
     def command(
         self,
@@ -271,6 +311,15 @@ class SimulatedAgv(AgvHardware):
         drive_acceleration: ArrayLike = 0.0,
     ) -> None:
         """Set the setpoints, see :meth:`AgvHardware.command`."""
+        if self.shape == () and _all_floats(steer_angle, steer_rate, drive_rate):
+            # one AGV commanded with Python numbers (the driver node, every control tick):
+            # the same values as the array form below, without its per-call overhead
+            self._cmd_steer = np.array(float(steer_angle))  # type: ignore[arg-type]
+            self._cmd_steer_rate = np.array(_nan_to_num(float(steer_rate)))  # type: ignore[arg-type]
+            self._cmd_drive_rate = np.array(_nan_to_num(float(drive_rate)))  # type: ignore[arg-type]
+            self._last_command_time = self._time
+            self._stopped = False
+            return
         self._cmd_steer = self._batch('steer_angle', steer_angle)
         self._cmd_steer_rate = np.nan_to_num(self._batch('steer_rate', steer_rate))
         self._cmd_drive_rate = np.nan_to_num(self._batch('drive_rate', drive_rate))
@@ -292,6 +341,8 @@ class SimulatedAgv(AgvHardware):
         if (self.command_timeout is not None and not self._stopped
                 and self._time + dt - self._last_command_time > self.command_timeout):
             self.stop()
+        if self.shape == () and self._scalar_force_finite:
+            return self._update_one(dt)
         lim, params = self.limits, self.params
         r = params.wheel_radius
 
@@ -337,6 +388,73 @@ class SimulatedAgv(AgvHardware):
             drive_rate_new)
         self._time += dt
         self._state = self._make_state(steer_acc, drive_acc)
+        return self._state
+
+    def _update_one(self, dt: float) -> AgvState:
+        """:meth:`update` of one AGV (shape ``()``) on Python floats: the same operations in
+        the same order as the array form (a test holds them equal), at a tenth of the cost
+        (the driver node runs it at its control rate)."""
+        lim, params = self.limits, self.params
+        r = params.wheel_radius
+        steer, steer_rate = float(self._steer), float(self._steer_rate)
+        drive_rate = float(self._drive_rate)
+        cmd_steer = float(self._cmd_steer)
+
+        hold = math.isnan(cmd_steer) or self._stopped
+        err = 0.0 if hold else cmd_steer - steer
+        err = (err + math.pi) % (2.0 * math.pi) - math.pi
+        steer_acc_max = min(lim.max_steer_acceleration,
+                            lim.max_steer_torque / steer_inertia(params))
+        feedback = _sign(err) * _approach_rate_one(abs(err), self.steer_gain, steer_acc_max,
+                                                   dt)
+        rate_des = 0.0 if hold else float(self._cmd_steer_rate) + feedback
+        rate_des = _clip(rate_des, -lim.max_steer_rate, lim.max_steer_rate)
+        steer_acc = _clip((rate_des - steer_rate) / dt, -steer_acc_max, steer_acc_max)
+
+        drive_des = 0.0 if self._stopped else float(self._cmd_drive_rate)
+        drive_des = _clip(drive_des, -lim.max_speed / r, lim.max_speed / r)
+        inertia = drive_inertia(params)
+        force = self._leg_force
+        fx, fy = float(force[0]), float(force[1])
+        cos_s, sin_s = math.cos(steer), math.sin(steer)
+        bias = -r * (cos_s * fx + sin_s * fy)
+        torque_lo = (-lim.max_drive_torque - bias) / inertia
+        torque_hi = (lim.max_drive_torque - bias) / inertia
+        lo = max(-lim.max_acceleration / r, torque_lo)
+        hi = min(lim.max_acceleration / r, torque_hi)
+        if lo > hi:  # the leg pushes harder than the motor holds: torque wins
+            lo, hi = torque_lo, torque_hi
+        drive_acc = _clip((drive_des - drive_rate) / dt, lo, hi)
+
+        steer_rate_new = steer_rate + steer_acc * dt
+        drive_rate_new = drive_rate + drive_acc * dt
+        steer_new = steer + 0.5 * (steer_rate + steer_rate_new) * dt
+        speed_old, speed_new = r * drive_rate, r * drive_rate_new
+        x = float(self._x) + 0.5 * dt * (speed_old * cos_s + speed_new * math.cos(steer_new))
+        y = float(self._y) + 0.5 * dt * (speed_old * sin_s + speed_new * math.sin(steer_new))
+        drive_angle = float(self._drive_angle) + 0.5 * (drive_rate + drive_rate_new) * dt
+        self._x, self._y = np.array(x), np.array(y)
+        self._drive_angle = np.array(drive_angle)
+        self._steer, self._steer_rate = np.array(steer_new), np.array(steer_rate_new)
+        self._drive_rate = np.array(drive_rate_new)
+        self._time += dt
+
+        # efforts: agv_inverse_dynamics of this motion, as in _make_state
+        c_acc, c_mass, _, c_steer = _coefficients(params)
+        cos_n, sin_n = math.cos(steer_new), math.sin(steer_new)
+        w = drive_rate_new * steer_rate_new
+        a0 = r * (drive_acc * cos_n + w * math.cos(steer_new + math.pi / 2.0))
+        a1 = r * (drive_acc * sin_n + w * math.sin(steer_new + math.pi / 2.0))
+        u_a = cos_n * a0 + sin_n * a1
+        u_f = cos_n * fx + sin_n * fy
+        if not math.isfinite(float(force[2])):
+            u_f = math.nan
+        self._state = AgvState(
+            time=self._time, x=np.array(x), y=np.array(y), steer_angle=np.array(steer_new),
+            steer_rate=np.array(steer_rate_new), drive_angle=np.array(drive_angle),
+            drive_rate=np.array(drive_rate_new),
+            drive_torque=np.array(c_acc * drive_acc + c_mass * u_a - r * u_f),
+            steer_torque=np.array(c_steer * steer_acc), stopped=self._stopped)
         return self._state
 
     def _make_state(self, steer_acc: FloatArray, drive_acc: FloatArray) -> AgvState:

@@ -1,5 +1,7 @@
 """Simulated synchro-drive AGV behind the AgvHardware interface."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -195,3 +197,55 @@ def test_steering_turns_the_shortest_way():
     steer = series(states, 'steer_angle')
     assert steer[-1] == pytest.approx(-0.1, abs=1e-6)
     assert steer.min() >= -0.1 - 1e-12 and steer.max() <= 1e-12
+
+
+@pytest.mark.parametrize('seed', [0, 1, 2])
+def test_one_agv_on_floats_equals_the_array_form(seed):
+    """The float path of one AGV (shape (), Python-number commands, what the driver node
+    runs) gives the states of the array path (shape (1,)) along a random command stream with
+    stops, watchdog timeouts, leg forces beyond the torque limit, large and tiny steps."""
+    rng = np.random.default_rng(seed)
+    params = AgvParams()
+    limits = AgvLimits(max_drive_torque=0.05)  # low: the torque bounds of the drive bite
+    one = SimulatedAgv(params, limits, position=(0.1, -0.2), steer_angle=0.3,
+                       command_timeout=0.05)
+    arr = SimulatedAgv(params, limits, position=[(0.1, -0.2)], steer_angle=[0.3],
+                       command_timeout=0.05)
+    fields = ('x', 'y', 'steer_angle', 'steer_rate', 'drive_angle', 'drive_rate',
+              'drive_torque', 'steer_torque')
+    used_float_path = 0
+    for k in range(3000):
+        event = rng.random()
+        if event < 0.4:
+            cmd = (float(rng.uniform(-8.0, 8.0)), float(rng.normal(0.0, 2.0)),
+                   float(rng.normal(0.0, 30.0)))
+            if rng.random() < 0.05:
+                cmd = (math.nan, cmd[1], cmd[2])  # heading unknown: hold the steer
+            if rng.random() < 0.03:
+                cmd = (cmd[0], math.inf, -math.inf)  # rates clipped to the limits
+            one.command(*cmd)
+            arr.command([cmd[0]], [cmd[1]], [cmd[2]])
+        elif event < 0.42:
+            one.stop()
+            arr.stop()
+        elif event < 0.5:
+            force = rng.normal(0.0, 3.0, 3) * (10.0 if rng.random() < 0.2 else 1.0)
+            one.set_leg_force(force)
+            arr.set_leg_force(force[None])
+        dt = float(rng.choice([1e-4, 0.005, 0.005, 0.01, 0.05]))
+        a, b = one.update(dt), arr.update(dt)
+        used_float_path += one._scalar_force_finite
+        assert a.stopped == b.stopped and a.time == b.time, k
+        for name in fields:
+            va, vb = float(getattr(a, name)), float(getattr(b, name)[0])
+            assert np.shape(getattr(a, name)) == ()
+            assert abs(va - vb) <= 1e-12 * max(1.0, abs(vb)), (k, name, va, vb)
+    assert used_float_path > 2500
+
+
+def test_one_agv_with_a_non_finite_leg_force_takes_the_array_form():
+    one = SimulatedAgv(AgvParams(), position=(0.0, 0.0), steer_angle=0.0)
+    one.command(0.0, 0.0, 5.0)
+    one.set_leg_force([math.nan, 0.0, -1.0])
+    state = one.update(0.01)
+    assert math.isnan(float(state.drive_torque))  # as the array form gives it
