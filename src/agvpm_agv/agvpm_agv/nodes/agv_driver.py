@@ -42,6 +42,9 @@ def _make_sim(params: AgvParams, limits: AgvLimits, xy: tuple[float, float],
                         command_timeout=timeout)
 
 
+#: the longest wall-time gap [s] the simulated AGV catches up on in one control tick
+MAX_CATCH_UP = 2.0
+
 #: hardware name -> factory(params, limits, (x, y), steer_angle, watchdog_timeout)
 HARDWARE: dict[str, Callable[..., AgvHardware]] = {'sim': _make_sim}
 
@@ -172,10 +175,14 @@ class AgvDriver(Node):
             if set_leg_force is not None:
                 set_leg_force(np.array(self.leg_force))
             self.leg_force = None
-        # advance by the wall time really elapsed (a late timer must not slow the simulated
-        # AGV down), in steps of at most one control period, at most 0.1 s at once
+        # advance by the wall time really elapsed, in steps of at most one control period:
+        # a real AGV moves on while its driver process waits for the CPU (a late timer must
+        # not slow the simulated AGV down or make it lose time); the simulated AGV's own
+        # watchdog stops it after setpoint_timeout as the hardware's would. At most
+        # MAX_CATCH_UP at once (a process stopped for longer, SIGSTOP say, resumes at rest).
         now = time.monotonic()
-        elapsed = min(0.1, now - self.last_update) if self.last_update else 1.0 / self.rate
+        elapsed = (min(MAX_CATCH_UP, now - self.last_update) if self.last_update
+                   else 1.0 / self.rate)
         self.last_update = now
         steps = max(1, math.ceil(elapsed * self.rate - 1e-9))
         for _ in range(steps):
