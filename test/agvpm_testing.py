@@ -89,6 +89,31 @@ class Procs:
                 proc.wait()
 
 
+class CpuSteal:
+    """Share of this machine's CPU time the hypervisor gave to others (``steal`` in
+    /proc/stat) since construction: ``CpuSteal().fraction()`` after a run. On the shared
+    virtual machines the tests run on it reaches 30-50 % while the suite is busy, and a
+    process then loses the CPU for up to about a second, which no code of ours can prevent."""
+
+    def __init__(self) -> None:
+        self.start = self._read()
+
+    @staticmethod
+    def _read() -> tuple[int, int]:
+        try:
+            with open('/proc/stat') as fh:
+                fields = [int(v) for v in fh.readline().split()[1:]]
+        except (OSError, ValueError):
+            return 0, 0
+        steal = fields[7] if len(fields) > 7 else 0
+        return steal, sum(fields[:8])
+
+    def fraction(self) -> float:
+        steal, total = self._read()
+        d_total = total - self.start[1]
+        return (steal - self.start[0]) / d_total if d_total > 0 else 0.0
+
+
 class RosProbe:
     """A node in the test process that records messages of given topics (spun in a thread).
 
@@ -108,8 +133,9 @@ class RosProbe:
         self.messages: dict[str, list[tuple[float, object]]] = {t: [] for t in topics}
         self.lock = threading.Lock()
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-        for topic, cls in topics.items():
-            self.node.create_subscription(cls, topic, self._cb(topic), qos)
+        self.subscriptions = {
+            topic: self.node.create_subscription(cls, topic, self._cb(topic), qos)
+            for topic, cls in topics.items()}
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self._spin, daemon=True)
@@ -146,6 +172,15 @@ class RosProbe:
                 return True
             time.sleep(0.05)
         return bool(predicate())
+
+    def wait_matched(self, topics, timeout: float) -> bool:  # type: ignore[no-untyped-def]
+        """Wait until each of ``topics`` has a publisher matched with the probe's reader.
+
+        The DDS match, not the ROS graph: a publisher the graph already lists may not be
+        matched yet, and what it publishes before the match never reaches the probe (a
+        maneuver started then loses the first setpoints of some topics)."""
+        subs = [self.subscriptions[t] for t in topics]
+        return self.wait_for(lambda: all(s.get_publisher_count() > 0 for s in subs), timeout)
 
     def close(self) -> None:
         import rclpy

@@ -19,7 +19,6 @@ from __future__ import annotations
 import pathlib
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -108,10 +107,7 @@ def _live_once(procs: Procs, bag: pathlib.Path, count: int, params: pathlib.Path
     probe = RosProbe(_topics())
     try:
         # the probe must hear the controller before the first command is played
-        ready = probe.wait_for(lambda: all(
-            probe.node.count_publishers(t) > 0 for t in _topics()), 60.0)
-        assert ready, procs.log(launch)
-        time.sleep(1.0)
+        assert probe.wait_matched(list(_topics()), 60.0), procs.log(launch)
         player = procs.python('agvpm_bringup.tools.play', str(bag), '--wait-subscribers', '30',
                               '--rate', '0.5', stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         _, err = player.communicate(timeout=180)

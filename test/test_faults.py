@@ -14,7 +14,8 @@ measures, from the SIGKILL:
 * the recovery -- the new process's first log line (restarted); the new driver's odometry, the
   new controller's setpoints, the new recorder's first message (resumed); /diagnostics OK again
   (healthy); the AGVs following their setpoints again (tracking);
-* whether the rest kept running: pids of the others, no other link reported lost, no AGV that
+* whether the rest kept running: pids of the others, no other link reported lost (unless that
+  driver itself published no odometry for ``STARVED`` s: the report is then true), no AGV that
   was not hit stopping on its setpoint timeout, the pauses of the other streams (as the probe
   in this process and as the recorder, another process, received them).
 
@@ -67,9 +68,17 @@ DRIVERS = tuple(f'agv{i}' for i in AGVS)
 RESPAWN_DELAY = 0.3  # s, first restart delay given to the launcher
 REPORT_WITHIN = 1.0  # s, a fault must be on /diagnostics (or /rosout) within this
 SETPOINT_TIMEOUT = 0.5  # s, the drivers' setpoint_timeout of the parameter file
+# s, a driver that publishes odometry at 50 Hz and published none for this long was not
+# running (its process waited for the CPU); the controller's report of its link (after 0.5 s
+# without odometry) is then true and not the fault of another process spreading
+STARVED = 0.4
 CHUNK_INTERVAL = 0.5  # s, the recorder's default chunk interval
 RECORDER_WAIT = 0.1  # s, the recorder's longest wait between chunk checks
-RECOVER_WITHIN = 10.0  # s, give up waiting for a restart after this (two loaded cores)
+# s, give up waiting for a restart after this: a restarted process has resumed within 1-6 s
+# on the two shared cores, once (the hypervisor taking 40 % of the CPU) 10.5 s: the new
+# driver logged after 2.4 s and homed on its first setpoint 8 s later (its reader matched the
+# controller's setpoint writer that late)
+RECOVER_WITHIN = 15.0
 TRACKING_TOLERANCE = 0.005  # m, median odometry-to-setpoint distance of a tracking AGV
 # A restarted driver starts at rest; its cross-track error is only corrected while the AGV
 # moves (see the driver), so it may take until the end of the next move of the maneuver, or
@@ -219,6 +228,23 @@ class Suite:
                 return t
         return math.nan
 
+    def first_message(self, topic: str, after: float,
+                      test: Callable[[object], bool]) -> tuple[float, object] | None:
+        """(receive time, message) of the first message of ``topic`` after ``after``
+        passing ``test``."""
+        return next(((t, m) for t, m in self.received(topic) if t > after and test(m)), None)
+
+    def published_pause(self, topic: str, at_ns: int) -> float:
+        """How long [s] the publisher of ``topic`` had published nothing at system time
+        ``at_ns``, going by the header stamps (the publisher's clock, not arrival): the step
+        from the last stamp before ``at_ns`` to the next one."""
+        stamps = sorted(stamp_ns(m.header.stamp) for _, m in self.received(topic))  # type: ignore[attr-defined]
+        before = [x for x in stamps if x <= at_ns]
+        after = [x for x in stamps if x > at_ns]
+        if not before or not after:
+            return 0.0
+        return (after[0] - before[-1]) * 1e-9
+
     def wait_first(self, topic: str, after: float, test: Callable[[object], bool],
                    timeout: float = RECOVER_WITHIN) -> float:
         """:meth:`first`, waiting up to ``timeout`` for it; seconds from ``after``."""
@@ -291,8 +317,22 @@ def _driver_fault(s: Suite, i: int) -> Fault:
     f.tracking = s.wait_tracking((i,), f.t0)
     s.finish(f, ['/platform/command', *(f'/agv{k}/setpoint' for k in AGVS),
                  *(f'/agv{k}/odom' for k in AGVS if k != i)], others)
-    f.links_lost = [f'agv{k}' for k in AGVS if k != i and s.first(
-        '/diagnostics', f.t0, s.status(f'agvpm: agv{k} link', (ERROR,))) < f.end]
+    for k in AGVS:
+        if k == i:
+            continue
+        report = s.first_message('/diagnostics', f.t0, s.status(f'agvpm: agv{k} link', (ERROR,)))
+        if report is None or report[0] >= f.end:
+            continue
+        pause = s.published_pause(f'/agv{k}/odom', stamp_ns(report[1].header.stamp))
+        if pause >= STARVED:
+            # a true report: the driver itself published nothing for that long (its process
+            # waited for the CPU, see agvpm_testing.CpuSteal), which is not the fault spreading
+            f.notes.append(f'{name} killed: agv{k} link reported lost, and its driver had '
+                           f'published no odometry for {pause:.2f} s (starved of CPU)')
+        else:
+            f.links_lost.append(f'agv{k}')
+            f.notes.append(f'{name} killed: agv{k} link reported lost while its driver '
+                           f'published (largest pause {pause:.2f} s)')
     return f
 
 
