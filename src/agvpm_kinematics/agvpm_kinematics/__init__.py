@@ -23,6 +23,7 @@ from .maneuvers import (
     segment,
 )
 from .mechanism import LAYOUTS, Mechanism, radial_leg_plane_angle
+from .memory import keep_freed_memory
 from .rotation import (
     check_unit_quaternion,
     matrix_to_quat,
@@ -45,6 +46,8 @@ __all__ = [
     'hold', 'paper_maneuver_1', 'paper_maneuver_2', 'sample_times', 'segment',
     # workspace
     'AGV_PAIRS', 'WorkspaceCheck', 'WorkspaceLimits', 'workspace_check',
+    # process setting for repeated large batches
+    'keep_freed_memory',
     # rotations
     'check_unit_quaternion', 'matrix_to_quat', 'matrix_to_rotvec', 'normalize_quat',
     'quat_norm_error', 'quat_to_matrix', 'rotvec_to_matrix', 'skew',

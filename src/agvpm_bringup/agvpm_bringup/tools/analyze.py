@@ -51,6 +51,7 @@ from agvpm_bringup.offline.outputs import (COMMAND_TYPE, POSE_TYPE, ControllerBa
 from agvpm_bringup.tools.bagio import BagError, msgdef
 from agvpm_bringup.tools.bagio.reader import Bag
 from agvpm_dynamics.paramfile import load_yaml, parameters
+from agvpm_kinematics import keep_freed_memory
 
 EXIT_FEASIBLE, EXIT_BAD_INPUT, EXIT_INFEASIBLE = 0, 2, 3
 INPUT_TOPICS = {'/platform/command': COMMAND_TYPE, '/platform/pose': POSE_TYPE}
@@ -314,6 +315,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.initial_heading_deg is not None and not math.isfinite(args.initial_heading_deg):
         print('agvpm analyze: --initial-heading-deg must be finite', file=sys.stderr)
         return EXIT_BAD_INPUT
+    keep_freed_memory()  # whole bags in large batches: reuse freed result blocks
     try:
         return run(args)
     except (InputError, BagError) as exc:
