@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import bisect
 import sys
-from collections import deque
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
@@ -30,6 +29,10 @@ from agvpm_kinematics.rotation import matrix_to_rotvec, normalize_quat, quat_to_
 from agvpm_msgs.msg import PlatformCommand, TrackingError
 
 
+#: commands kept for the comparison (2 s at 1 kHz): at least this many, at most twice
+KEEP_COMMANDS = 2000
+
+
 class Observer(Node):
     """See the module docstring."""
 
@@ -43,7 +46,10 @@ class Observer(Node):
         if not self.rate > 0:
             raise ValueError('observer_rate_hz must be > 0')
         self.odom: list[tuple[int, np.ndarray, np.ndarray] | None] = [None, None, None]
-        self.commands: deque[tuple[int, PlatformCommand]] = deque(maxlen=2000)
+        # the newest commands and their stamps (ns), oldest first; trimmed to the newest
+        # KEEP_COMMANDS whenever twice that many have come (bisect needs a list)
+        self.commands: list[tuple[int, PlatformCommand]] = []
+        self.stamps: list[int] = []
         self.q_guess: np.ndarray | None = None
         self.R_guess: np.ndarray | None = None
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
@@ -63,9 +69,12 @@ class Observer(Node):
         # kept as it came: converted only where the 50 Hz comparison needs it (at 1 kHz
         # commands this callback is most of the observer's work)
         stamp_ns = conv.stamp_to_ns(msg.header.stamp)
-        if self.commands and stamp_ns <= self.commands[-1][0]:
+        if self.stamps and stamp_ns <= self.stamps[-1]:
             return
         self.commands.append((stamp_ns, msg))
+        self.stamps.append(stamp_ns)
+        if len(self.stamps) >= 2 * KEEP_COMMANDS:
+            del self.commands[:-KEEP_COMMANDS], self.stamps[:-KEEP_COMMANDS]
 
     @staticmethod
     def _pose(msg: PlatformCommand) -> tuple[np.ndarray, np.ndarray] | None:
@@ -80,7 +89,7 @@ class Observer(Node):
         invalid command)."""
         if not self.commands:
             return None
-        stamps = [c[0] for c in self.commands]
+        stamps = self.stamps
         j = bisect.bisect_left(stamps, t_ns)
         if j == 0:
             return None if t_ns < stamps[0] else self._pose(self.commands[0][1])
