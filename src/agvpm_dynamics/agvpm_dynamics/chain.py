@@ -38,6 +38,8 @@ from agvpm_agv import (
     agv_ik,
     agv_inverse_dynamics,
 )
+from agvpm_agv.dynamics import _coefficients as _agv_coefficients
+from agvpm_agv.dynamics import _torques_floats as _agv_torques_floats
 from agvpm_dynamics.paramfile import check_keys, load_yaml, parameters, section
 from agvpm_dynamics.params import DynamicsLimits, PlatformParams
 from agvpm_dynamics.platform import LegForces, platform_inverse_dynamics
@@ -568,7 +570,10 @@ class ChainStepper:
         assert ik.b_dot is not None and ik.b_ddot is not None
         motion = self._tracker.update(ik.b_dot, ik.b_ddot, ik.b_dddot, dt=dt)
         self._t_prev = t
-        torques = agv_inverse_dynamics(config.agv, motion, ik.b_ddot, forces.force_on_agv)
+        # agv_inverse_dynamics of one sample, without re-checking what the chain made
+        torques = _agv_torques_floats(motion.steer_angle, motion.drive_acceleration,
+                                      motion.steer_acceleration, ik.b_ddot,
+                                      forces.force_on_agv, *_agv_coefficients(config.agv))
         return ChainResult(t=np.array(t), ik=ik, forces=forces, motion=motion,
                            torques=torques,
                            flags=_flags_single(config, ik, forces, motion, torques))
