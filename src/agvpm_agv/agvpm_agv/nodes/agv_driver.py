@@ -8,7 +8,9 @@ and drives an :class:`agvpm_agv.sim.AgvHardware`: the simulated synchro-drive AG
 Publishes ``odom`` (``nav_msgs/Odometry``, frame ``world``, child ``agv<i>/base_link``),
 ``joint_states`` (``sensor_msgs/JointState``: ``agv<i>_steer``, ``agv<i>_drive``) and its own
 status on ``/diagnostics``. Without a setpoint for ``setpoint_timeout`` seconds it stops the
-AGV (decelerating within the actuator limits) and reports it.
+AGV (decelerating within the actuator limits) and reports it; the timeout is judged on
+punctual control ticks only (a tick that comes ``LATE_TICKS`` periods late finds a process
+that was not running, with the setpoints of meanwhile perhaps still queued behind it).
 
 The callbacks only keep the newest setpoint and leg load; the control loop
 (``control_rate_hz``) commands the hardware from them, with position feedback, and steps it.
@@ -44,6 +46,10 @@ def _make_sim(params: AgvParams, limits: AgvLimits, xy: tuple[float, float],
 
 #: the longest wall-time gap [s] the simulated AGV catches up on in one control tick
 MAX_CATCH_UP = 2.0
+
+#: a control tick more than this many periods after the previous one comes from a process
+#: that was not running: its setpoint watchdog waits for the next tick
+LATE_TICKS = 3
 
 #: hardware name -> factory(params, limits, (x, y), steer_angle, watchdog_timeout)
 HARDWARE: dict[str, Callable[..., AgvHardware]] = {'sim': _make_sim}
@@ -162,7 +168,13 @@ class AgvDriver(Node):
     def on_control(self) -> None:
         if self.hw is None:
             return
-        if not self.timed_out and self._now() - self.last_setpoint_time > self.timeout:
+        now = time.monotonic()
+        # A tick long after the previous one: this process was not running (waiting for the
+        # CPU), and setpoints that came meanwhile may still be queued behind this tick. The
+        # watchdog decides on the next, punctual tick, after they have been taken.
+        starved = bool(self.last_update) and now - self.last_update > LATE_TICKS / self.rate
+        if (not self.timed_out and not starved
+                and self._now() - self.last_setpoint_time > self.timeout):
             self.timed_out = True
             self.hw.stop()
             self.get_logger().warn(
@@ -180,7 +192,6 @@ class AgvDriver(Node):
         # not slow the simulated AGV down or make it lose time); the simulated AGV's own
         # watchdog stops it after setpoint_timeout as the hardware's would. At most
         # MAX_CATCH_UP at once (a process stopped for longer, SIGSTOP say, resumes at rest).
-        now = time.monotonic()
         elapsed = (min(MAX_CATCH_UP, now - self.last_update) if self.last_update
                    else 1.0 / self.rate)
         self.last_update = now

@@ -18,6 +18,10 @@ blend) the setpoints are limited. Setpoints made on the controller's tick (brake
 stamped in the command stream's time base, continuing it, so that the setpoint stream has
 one time base.
 
+A driver whose odometry stops for ``driver_timeout`` is reported lost on ``/diagnostics``
+and ``/rosout``, judged on punctual ticks only (after a tick ``LATE_TICKS`` periods late the
+controller itself was not running, and the odometry of meanwhile may still be queued).
+
 A controller started while the drivers already report odometry at rest (a restart) starts
 from where the AGVs stand: the pose measured from their odometry positions and joint-state
 headings (see :mod:`agvpm_bringup.safety`), and blends into the first command from there.
@@ -53,6 +57,11 @@ from agvpm_bringup.safety import Outcome, Supervisor
 from agvpm_msgs.msg import AgvSetpoint, AgvTorque, LegLoad, MotionBaseStatus, PlatformCommand
 
 
+#: a tick more than this many periods after the previous one comes from a process that was
+#: not running; the driver links are judged again only this many periods later
+LATE_TICKS = 3
+
+
 class Controller(Node):
     """See the module docstring."""
 
@@ -85,6 +94,8 @@ class Controller(Node):
         self.sup.odometry_timeout = self.driver_timeout
         self.pose_filter = PoseDifferentiator(self.config.governor.quaternion_tolerance)
         self.driver_seen = [-math.inf] * 3
+        self.last_tick = math.inf  # monotonic time of the last tick (none yet: not late)
+        self.starved_until = -math.inf
         self.driver_fault_reported = [False] * 3
         self.last_diagnostics = -math.inf
         self.diagnostics_code: str | None = None
@@ -171,6 +182,12 @@ class Controller(Node):
 
     def _on_tick(self) -> None:
         now = time.monotonic()
+        if now - self.last_tick > LATE_TICKS / self.tick_rate:
+            # this process was not running (waiting for the CPU): odometry that came
+            # meanwhile may still be queued behind the timers; no driver is judged lost
+            # until it has been taken
+            self.starved_until = now + LATE_TICKS / self.tick_rate
+        self.last_tick = now
         self._output(self.sup.tick(now), None)
         last = self.status_published
         if last is not None and last[4] != self.sup.received and self._status_due():
@@ -286,7 +303,8 @@ class Controller(Node):
         for k in range(3):
             link = DiagnosticStatus(name=f'agvpm: agv{k + 1} link', hardware_id=f'agv{k + 1}')
             age = now - self.driver_seen[k]
-            if age > self.driver_timeout:
+            if age > self.driver_timeout and (self.driver_fault_reported[k]
+                                              or now >= self.starved_until):
                 link.level = DiagnosticStatus.ERROR
                 link.message = ('no odometry from the driver yet' if math.isinf(age)
                                 else f'driver silent for {age:.2f} s')
@@ -306,8 +324,11 @@ class Controller(Node):
             self.marker_pub.publish(marker_array(stamp, self.sup.last_outputs, self.config))
         # a driver that falls silent is reported within driver_timeout, not at 1 Hz only
         now = time.monotonic()
-        if any(not self.driver_fault_reported[k] and not math.isinf(self.driver_seen[k])
-               and now - self.driver_seen[k] > self.driver_timeout for k in range(3)):
+        if now - self.last_tick > LATE_TICKS / self.tick_rate:
+            self.starved_until = now + LATE_TICKS / self.tick_rate  # see _on_tick
+        if now >= self.starved_until and any(
+                not self.driver_fault_reported[k] and not math.isinf(self.driver_seen[k])
+                and now - self.driver_seen[k] > self.driver_timeout for k in range(3)):
             self.on_diagnostics()
 
 
