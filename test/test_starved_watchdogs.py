@@ -1,6 +1,6 @@
 """The watchdogs of the driver (setpoint timeout) and of the controller (driver links) do not
-judge on a tick that comes late because their own process was not running: what arrived
-meanwhile may still be queued behind that tick. They judge on the next punctual one.
+judge on a tick that comes half a timeout late because their own process was not running:
+what arrived meanwhile may still be queued behind that tick. They judge just after.
 
 In-process, on the real node classes (no other process, no executor): the times that tell
 a late tick are set by hand."""
@@ -54,6 +54,14 @@ def test_driver_watchdog_waits_for_a_punctual_tick(ros: None) -> None:
         assert not driver.timed_out
         # a punctual tick after a real setpoint gap stops at once
         driver.last_setpoint_time = driver._now() - 1.0
+        driver.on_control()
+        assert driver.timed_out
+        # a driver whose every tick is late defers once only, then judges
+        driver.on_setpoint(sp)
+        starve(1.0)
+        driver.on_control()
+        assert not driver.timed_out
+        starve(1.0)
         driver.on_control()
         assert driver.timed_out
     finally:

@@ -9,8 +9,9 @@ Publishes ``odom`` (``nav_msgs/Odometry``, frame ``world``, child ``agv<i>/base_
 ``joint_states`` (``sensor_msgs/JointState``: ``agv<i>_steer``, ``agv<i>_drive``) and its own
 status on ``/diagnostics``. Without a setpoint for ``setpoint_timeout`` seconds it stops the
 AGV (decelerating within the actuator limits) and reports it; the timeout is judged on
-punctual control ticks only (a tick that comes ``LATE_TICKS`` periods late finds a process
-that was not running, with the setpoints of meanwhile perhaps still queued behind it).
+the tick after a late one (a tick ``LATE_FRACTION`` of the timeout after the previous one
+finds a process that was not running, with the setpoints of meanwhile perhaps still queued
+behind it).
 
 The callbacks only keep the newest setpoint and leg load; the control loop
 (``control_rate_hz``) commands the hardware from them, with position feedback, and steps it.
@@ -47,9 +48,9 @@ def _make_sim(params: AgvParams, limits: AgvLimits, xy: tuple[float, float],
 #: the longest wall-time gap [s] the simulated AGV catches up on in one control tick
 MAX_CATCH_UP = 2.0
 
-#: a control tick more than this many periods after the previous one comes from a process
-#: that was not running: its setpoint watchdog waits for the next tick
-LATE_TICKS = 3
+#: a control tick more than this fraction of setpoint_timeout after the previous one comes
+#: from a process that was not running: its setpoint watchdog waits for the next tick
+LATE_FRACTION = 0.5
 
 #: hardware name -> factory(params, limits, (x, y), steer_angle, watchdog_timeout)
 HARDWARE: dict[str, Callable[..., AgvHardware]] = {'sim': _make_sim}
@@ -97,6 +98,7 @@ class AgvDriver(Node):
         self.odom_every = max(1, round(self.rate / odom_rate))
         self.ticks = 0
         self.last_update = 0.0
+        self.deferred = False  # the last tick was late and left the watchdog to this one
         self.prefix = f'agv{self.agv}'
 
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
@@ -169,11 +171,14 @@ class AgvDriver(Node):
         if self.hw is None:
             return
         now = time.monotonic()
-        # A tick long after the previous one: this process was not running (waiting for the
-        # CPU), and setpoints that came meanwhile may still be queued behind this tick. The
-        # watchdog decides on the next, punctual tick, after they have been taken.
-        starved = bool(self.last_update) and now - self.last_update > LATE_TICKS / self.rate
-        if (not self.timed_out and not starved
+        # A tick half a timeout after the previous one: this process was not running
+        # (waiting for the CPU), and setpoints that came meanwhile may still be queued behind
+        # this tick. The watchdog then decides on the next tick, after they have been taken
+        # (once: a driver whose every tick is late still judges every second one).
+        late = bool(self.last_update) and now - self.last_update > LATE_FRACTION * self.timeout
+        defer = late and not self.deferred
+        self.deferred = defer
+        if (not self.timed_out and not defer
                 and self._now() - self.last_setpoint_time > self.timeout):
             self.timed_out = True
             self.hw.stop()

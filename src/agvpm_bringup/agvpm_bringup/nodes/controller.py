@@ -19,8 +19,9 @@ stamped in the command stream's time base, continuing it, so that the setpoint s
 one time base.
 
 A driver whose odometry stops for ``driver_timeout`` is reported lost on ``/diagnostics``
-and ``/rosout``, judged on punctual ticks only (after a tick ``LATE_TICKS`` periods late the
-controller itself was not running, and the odometry of meanwhile may still be queued).
+and ``/rosout``; not in the ``LATE_TICKS`` ticks after a tick that came ``LATE_FRACTION`` of
+that timeout late (the controller itself was not running, and the odometry of meanwhile may
+still be queued).
 
 A controller started while the drivers already report odometry at rest (a restart) starts
 from where the AGVs stand: the pose measured from their odometry positions and joint-state
@@ -57,8 +58,9 @@ from agvpm_bringup.safety import Outcome, Supervisor
 from agvpm_msgs.msg import AgvSetpoint, AgvTorque, LegLoad, MotionBaseStatus, PlatformCommand
 
 
-#: a tick more than this many periods after the previous one comes from a process that was
-#: not running; the driver links are judged again only this many periods later
+#: a tick more than this fraction of driver_timeout after the previous one comes from a
+#: process that was not running; the driver links are judged again LATE_TICKS ticks later
+LATE_FRACTION = 0.5
 LATE_TICKS = 3
 
 
@@ -182,7 +184,7 @@ class Controller(Node):
 
     def _on_tick(self) -> None:
         now = time.monotonic()
-        if now - self.last_tick > LATE_TICKS / self.tick_rate:
+        if now - self.last_tick > LATE_FRACTION * self.driver_timeout:
             # this process was not running (waiting for the CPU): odometry that came
             # meanwhile may still be queued behind the timers; no driver is judged lost
             # until it has been taken
@@ -324,7 +326,7 @@ class Controller(Node):
             self.marker_pub.publish(marker_array(stamp, self.sup.last_outputs, self.config))
         # a driver that falls silent is reported within driver_timeout, not at 1 Hz only
         now = time.monotonic()
-        if now - self.last_tick > LATE_TICKS / self.tick_rate:
+        if now - self.last_tick > LATE_FRACTION * self.driver_timeout:
             self.starved_until = now + LATE_TICKS / self.tick_rate  # see _on_tick
         if now >= self.starved_until and any(
                 not self.driver_fault_reported[k] and not math.isinf(self.driver_seen[k])
