@@ -17,12 +17,13 @@ import os
 import statistics
 import time
 
+import _allocator
 import numpy as np
 
 from agvpm_agv import SteerTracker, agv_ik, agv_inverse_dynamics, first_motion_heading
 from agvpm_dynamics import platform_inverse_dynamics
 from agvpm_dynamics.chain import ChainConfig, ChainStepper, solve_trajectory
-from agvpm_kinematics import Mechanism, keep_freed_memory, paper_maneuver_1, platform_ik
+from agvpm_kinematics import Mechanism, paper_maneuver_1, platform_ik
 
 
 def _load() -> str:
@@ -49,16 +50,9 @@ def main() -> None:
     parser.add_argument('--repeats', type=int, default=7)
     parser.add_argument('--steps', type=int, default=4000, help='single-sample calls')
     parser.add_argument('--layout', default='ball_bottom', choices=('ball_top', 'ball_bottom'))
-    parser.add_argument('--fresh-memory', action='store_true',
-                        help='leave glibc\'s allocator as it is (every batch call then gets '
-                             'fresh pages from the kernel); default: keep_freed_memory()')
+    _allocator.add_option(parser)
     args = parser.parse_args()
-    if args.fresh_memory:
-        print('allocator: as it is (fresh pages for every large result)')
-    else:
-        print('allocator: agvpm_kinematics.keep_freed_memory() '
-              f'{"applied" if keep_freed_memory() else "not available"} (freed result blocks '
-              'reused; --fresh-memory for the other figure)')
+    _allocator.apply(args)
 
     config = ChainConfig(mechanism=Mechanism.default(args.layout))
     mech = config.mechanism

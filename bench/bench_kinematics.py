@@ -19,10 +19,10 @@ from collections.abc import Callable
 from functools import partial
 from typing import Any
 
+import _allocator
 import numpy as np
 
-from agvpm_kinematics import (Mechanism, PlatformIK, Trajectory, keep_freed_memory,
-                              paper_maneuver_1, platform_ik)
+from agvpm_kinematics import Mechanism, PlatformIK, Trajectory, paper_maneuver_1, platform_ik
 
 try:
     from agvpm_agv import AgvParams, agv_ik
@@ -76,16 +76,9 @@ def main() -> None:
     parser.add_argument('--samples', type=int, default=100_000)
     parser.add_argument('--repeats', type=int, default=9)
     parser.add_argument('--calls', type=int, default=5000, help='single-sample calls')
-    parser.add_argument('--fresh-memory', action='store_true',
-                        help='leave glibc\'s allocator as it is (every batch call then gets '
-                             'fresh pages from the kernel); default: keep_freed_memory()')
+    _allocator.add_option(parser)
     args = parser.parse_args()
-    if args.fresh_memory:
-        print('allocator: as it is (fresh pages for every large result)')
-    else:
-        print('allocator: agvpm_kinematics.keep_freed_memory() '
-              f'{"applied" if keep_freed_memory() else "not available"} (freed result blocks '
-              'reused; --fresh-memory for the other figure)')
+    _allocator.apply(args)
 
     load = os.getloadavg()[0] if hasattr(os, 'getloadavg') else float('nan')
     print(f'numpy {np.__version__}, {os.cpu_count()} CPUs, load average {load:.2f}')
