@@ -63,6 +63,8 @@ PACKAGE = 'agvpm_bringup'
 RECORDER_MODULE = 'agvpm_bringup.tools.record'
 MANEUVER = 'maneuver'
 RECORDER = 'recorder'
+CONTROLLER_NODE = '/motion_base_controller'
+RECORDER_NODE = '/agvpm_recorder'
 # Back-off of --respawn: first delay, growth factor, cap [s]; a process that ran at least
 # RESPAWN_STABLE s counts as healthy again and restarts after the first delay.
 RESPAWN_DELAY = 1.0
@@ -296,6 +298,10 @@ def build_table(params_file: str | os.PathLike[str], *, maneuver: str | None = N
                 f'maneuver:={maneuver}']
         if rate_hz is not None:
             argv += ['-p', f'rate_hz:={float(rate_hz)!r}']
+        if any(spec.name == RECORDER for spec in table):
+            # the recorder subscribes /platform/command only once the maneuver's publisher
+            # has appeared: the maneuver waits for it too, so that the bag has every command
+            argv += ['-p', f'wait_for_nodes:=[{CONTROLLER_NODE}, {RECORDER_NODE}]']
         table.append(ProcessSpec(MANEUVER, tuple(argv), module='agvpm_bringup.nodes.maneuver',
                                  may_finish=True))
     return table
