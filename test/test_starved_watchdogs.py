@@ -69,7 +69,7 @@ def test_driver_watchdog_waits_for_a_punctual_tick(ros: None) -> None:
 
 
 def test_controller_judges_driver_links_on_a_punctual_tick(ros: None) -> None:
-    from agvpm_bringup.nodes.controller import LATE_TICKS, Controller
+    from agvpm_bringup.nodes.controller import Controller
 
     ctl = Controller()
     try:
@@ -79,15 +79,23 @@ def test_controller_judges_driver_links_on_a_punctual_tick(ros: None) -> None:
         # the process did not run for 1 s; agv2's odometry is queued behind the timers
         ctl.last_tick -= 1.0
         ctl.driver_seen = [now - 1.0] * 3
-        ctl.on_markers()
-        ctl.on_tick()
-        ctl.on_diagnostics()
+        ctl.on_markers()  # late: the judgement is skipped
         assert ctl.driver_fault_reported == [False] * 3
         ctl._driver_alive(1)  # agv2's queued odometry
-        time.sleep(1.5 * LATE_TICKS / ctl.tick_rate)
-        ctl.last_tick = time.monotonic()
-        ctl.on_markers()  # punctual: agv1 and agv3 have been silent for more than 1 s
+        ctl.on_tick()
+        ctl.on_markers()  # the next judgement: agv1 and agv3 silent for more than 1 s
         assert ctl.driver_fault_reported == [True, False, True]
         assert not math.isinf(ctl.driver_seen[1])
+
+        # a controller starved at every tick skips one judgement, never two in a row
+        ctl._driver_alive(0)
+        ctl._driver_alive(2)
+        ctl.driver_seen = [time.monotonic() - 1.0] * 3
+        ctl.last_tick -= 1.0
+        ctl.on_markers()
+        assert ctl.driver_fault_reported == [False] * 3
+        ctl.last_tick -= 1.0
+        ctl.on_markers()
+        assert ctl.driver_fault_reported == [True] * 3
     finally:
         ctl.destroy_node()

@@ -19,9 +19,9 @@ stamped in the command stream's time base, continuing it, so that the setpoint s
 one time base.
 
 A driver whose odometry stops for ``driver_timeout`` is reported lost on ``/diagnostics``
-and ``/rosout``; not in the ``LATE_TICKS`` ticks after a tick that came ``LATE_FRACTION`` of
-that timeout late (the controller itself was not running, and the odometry of meanwhile may
-still be queued).
+and ``/rosout``; one judgement within ``LATE_TICKS`` ticks of a tick that came
+``LATE_FRACTION`` of that timeout late is skipped (the controller itself was not running, and
+the odometry of meanwhile may still be queued), never two in a row.
 
 A controller started while the drivers already report odometry at rest (a restart) starts
 from where the AGVs stand: the pose measured from their odometry positions and joint-state
@@ -98,6 +98,7 @@ class Controller(Node):
         self.driver_seen = [-math.inf] * 3
         self.last_tick = math.inf  # monotonic time of the last tick (none yet: not late)
         self.starved_until = -math.inf
+        self.links_deferred = False  # the last link judgement was skipped (at most one is)
         self.driver_fault_reported = [False] * 3
         self.last_diagnostics = -math.inf
         self.diagnostics_code: str | None = None
@@ -302,11 +303,14 @@ class Controller(Node):
                        KeyValue(key='commands_received', value=str(sup.received)),
                        KeyValue(key='commands_rejected', value=str(sup.rejected))]
         arr.status.append(main)
+        # just after a late tick, skip one judgement of the links (not two in a row: a
+        # controller starved all the time still reports a silent driver)
+        defer = now < self.starved_until and not self.links_deferred
+        self.links_deferred = defer
         for k in range(3):
             link = DiagnosticStatus(name=f'agvpm: agv{k + 1} link', hardware_id=f'agv{k + 1}')
             age = now - self.driver_seen[k]
-            if age > self.driver_timeout and (self.driver_fault_reported[k]
-                                              or now >= self.starved_until):
+            if age > self.driver_timeout and (self.driver_fault_reported[k] or not defer):
                 link.level = DiagnosticStatus.ERROR
                 link.message = ('no odometry from the driver yet' if math.isinf(age)
                                 else f'driver silent for {age:.2f} s')
@@ -328,7 +332,7 @@ class Controller(Node):
         now = time.monotonic()
         if now - self.last_tick > LATE_FRACTION * self.driver_timeout:
             self.starved_until = now + LATE_TICKS / self.tick_rate  # see _on_tick
-        if now >= self.starved_until and any(
+        if any(
                 not self.driver_fault_reported[k] and not math.isinf(self.driver_seen[k])
                 and now - self.driver_seen[k] > self.driver_timeout for k in range(3)):
             self.on_diagnostics()
