@@ -371,13 +371,15 @@ def test_builtin_table_follows_the_suite_contract(tmp_path: pathlib.Path) -> Non
     assert [s.name for s in table] == ['recorder', 'controller', 'agv1', 'agv2', 'agv3',
                                        'observer']
     assert [s.name for s in launch.select(table, ['agv3', 'agv1'])] == ['agv1', 'agv3']
-    # with the recorder, the maneuver also waits for it to subscribe /platform/command (it
-    # subscribes a topic once a publisher has appeared): the bag has every command
+    # with the recorder, the maneuver also waits for it to subscribe /platform/command and
+    # the controller's outputs (it subscribes a topic once a publisher has appeared)
     table = launch.build_table(p, maneuver='paper1', record=True, run_dir=tmp_path / 'r2',
                                python='PY', recorder_module='agvpm_bringup.tools.echo')
     maneuver = next(s for s in table if s.name == 'maneuver')
-    assert list(maneuver.argv[-2:]) == [
-        '-p', 'wait_for_nodes:=[/motion_base_controller, /agvpm_recorder]']
+    assert list(maneuver.argv[-4:]) == [
+        '-p', 'wait_for_nodes:=[/motion_base_controller, /agvpm_recorder]',
+        '-p', 'wait_for_topics:=[/agv1/setpoint, /agv2/setpoint, /agv3/setpoint, '
+              '/agv1/torque, /agv2/torque, /agv3/torque]']
 
 
 def test_run_dir_is_a_utc_timestamp(tmp_path: pathlib.Path) -> None:

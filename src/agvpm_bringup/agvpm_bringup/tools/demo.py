@@ -52,7 +52,15 @@ def summarise(bag_dir: pathlib.Path) -> tuple[str, bool]:
     changes = [c for j, c in enumerate(codes) if c and (j == 0 or c != codes[j - 1])]
     if changes and changes[-1] == 'command_timeout':
         changes = changes[:-1]
-    lines.append(f'commands: {commands} published, '
+    # every recorded command should have its three setpoints in the bag (same stamp)
+    def stamp(m: object) -> int:
+        st = m.header.stamp  # type: ignore[attr-defined]
+        return int(st.sec) * 1_000_000_000 + int(st.nanosec)
+    sp_stamps = [{stamp(m) for m in data.get(f'/agv{i}/setpoint', [])} for i in (1, 2, 3)]
+    with_setpoints = sum(all(stamp(c) in s for s in sp_stamps)
+                         for c in data.get('/platform/command', []))
+    lines.append(f'commands: {commands} published ({with_setpoints} with their three '
+                 f'setpoints in the bag), '
                  f'{len(data.get("/agv1/setpoint", []))} setpoints per AGV, '
                  f'refusals: {", ".join(sorted(refused)) or "none"}, '
                  f'interruptions: {", ".join(changes) or "none"}')

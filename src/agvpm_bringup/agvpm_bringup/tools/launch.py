@@ -65,6 +65,8 @@ MANEUVER = 'maneuver'
 RECORDER = 'recorder'
 CONTROLLER_NODE = '/motion_base_controller'
 RECORDER_NODE = '/agvpm_recorder'
+RECORDER_WAIT_TOPICS = (*(f'/agv{i}/setpoint' for i in (1, 2, 3)),
+                        *(f'/agv{i}/torque' for i in (1, 2, 3)))
 # Back-off of --respawn: first delay, growth factor, cap [s]; a process that ran at least
 # RESPAWN_STABLE s counts as healthy again and restarts after the first delay.
 RESPAWN_DELAY = 1.0
@@ -299,9 +301,14 @@ def build_table(params_file: str | os.PathLike[str], *, maneuver: str | None = N
         if rate_hz is not None:
             argv += ['-p', f'rate_hz:={float(rate_hz)!r}']
         if any(spec.name == RECORDER for spec in table):
-            # the recorder subscribes /platform/command only once the maneuver's publisher
-            # has appeared: the maneuver waits for it too, so that the bag has every command
-            argv += ['-p', f'wait_for_nodes:=[{CONTROLLER_NODE}, {RECORDER_NODE}]']
+            # The recorder (as rosbag2) subscribes a topic once it sees a publisher of it:
+            # /platform/command only after the maneuver's has appeared, the controller's
+            # outputs whenever discovery shows them (seconds after the drivers at times). The
+            # maneuver waits for both, so that the bag has every command and every setpoint:
+            # for the recorder on /platform/command, and for a subscriber of the torques (the
+            # recorder's in this suite; it subscribes all the controller's topics at once).
+            argv += ['-p', f'wait_for_nodes:=[{CONTROLLER_NODE}, {RECORDER_NODE}]',
+                     '-p', 'wait_for_topics:=[' + ', '.join(RECORDER_WAIT_TOPICS) + ']']
         table.append(ProcessSpec(MANEUVER, tuple(argv), module='agvpm_bringup.nodes.maneuver',
                                  may_finish=True))
     return table
