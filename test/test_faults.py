@@ -10,7 +10,9 @@ measures, from the SIGKILL:
 
 * the report -- the controller's ``agvpm: agv<i> link`` status going ERROR on /diagnostics and
   its /rosout error (driver killed); the drivers' ``agvpm: agv<i> driver`` status going WARN
-  and their /rosout warning of the setpoint timeout (controller killed);
+  and their /rosout warning of the setpoint timeout (controller killed); timed by the
+  messages' stamps, when the reporting process made them (this test's process, starved of
+  CPU on the shared VM, took them up to 1.5 s later at times; that delay is noted);
 * the recovery -- the new process's first log line (restarted); the new driver's odometry, the
   new controller's setpoints, the new recorder's first message (resumed); /diagnostics OK again
   (healthy); the AGVs following their setpoints again (tracking);
@@ -234,6 +236,16 @@ class Suite:
         passing ``test``."""
         return next(((t, m) for t, m in self.received(topic) if t > after and test(m)), None)
 
+    def stamped_after(self, topic: str, f: Fault, test: Callable[[object], bool]) -> float:
+        """Seconds from the kill (system time) to the stamp of the first message of
+        ``topic`` received after it that passes ``test``: when its publisher made it."""
+        found = self.first_message(topic, f.t0, test)
+        if found is None:
+            return math.nan
+        msg = found[1]
+        st = msg.header.stamp if hasattr(msg, 'header') else msg.stamp  # type: ignore[attr-defined]
+        return st.sec + st.nanosec * 1e-9 - f.t0_wall
+
     def published_pause(self, topic: str, at_ns: int) -> float:
         """How long [s] the publisher of ``topic`` had published nothing at system time
         ``at_ns``, going by the header stamps (the publisher's clock, not arrival): the step
@@ -303,9 +315,16 @@ def _driver_fault(s: Suite, i: int) -> Fault:
     homed = s.homed(i)
     others = {n: s.pids(n) for n in ('controller', *DRIVERS) if n != name}
     s.kill(f, old)
-    f.reported = s.wait_first('/diagnostics', f.t0, s.status(link, (ERROR,)))
-    f.logged = s.wait_first('/rosout', f.t0, lambda m: f'{name} driver lost'
+    seen = s.wait_first('/diagnostics', f.t0, s.status(link, (ERROR,)))
+    seen_log = s.wait_first('/rosout', f.t0, lambda m: f'{name} driver lost'
                             in m.msg, 3.0)  # type: ignore[attr-defined]
+    # when the controller reported it (the messages' stamps), not when this process, which
+    # may itself wait for the CPU, took them
+    f.reported = s.stamped_after('/diagnostics', f, s.status(link, (ERROR,)))
+    f.logged = s.stamped_after('/rosout', f, lambda m: f'{name} driver lost'
+                               in m.msg)  # type: ignore[attr-defined]
+    f.notes.append(f'{name} killed: the link ERROR and the log line reached this process '
+                   f'{seen:.2f} and {seen_log:.2f} s after the kill')
     s.wait(lambda: len(s.pids(name)) == 2 and s.homed(i) > homed, RECOVER_WITHIN)
     f.restarted = s.log_line_time(name, f'{name}: hardware', f.t0_wall) - f.t0_wall
     # odometry of the new process: after its first log line (the old process's last
@@ -342,9 +361,14 @@ def _controller_fault(s: Suite) -> Fault:
     others = {n: s.pids(n) for n in DRIVERS}
     s.kill(f, old)
     warn = {i: s.status(f'agvpm: agv{i} driver', (WARN,)) for i in AGVS}
-    reported = [s.wait_first('/diagnostics', f.t0, warn[i]) for i in AGVS]
-    logged = [s.wait_first('/rosout', f.t0, lambda m, i=i: f'agv{i}: no setpoint for'  # type: ignore[misc]
-                           in m.msg) for i in AGVS]  # type: ignore[attr-defined]
+    for i in AGVS:
+        s.wait_first('/diagnostics', f.t0, warn[i])
+        s.wait_first('/rosout', f.t0, lambda m, i=i: f'agv{i}: no setpoint for'  # type: ignore[misc]
+                     in m.msg)  # type: ignore[attr-defined]
+    # when the drivers reported it (stamps; see _driver_fault)
+    reported = [s.stamped_after('/diagnostics', f, warn[i]) for i in AGVS]
+    logged = [s.stamped_after('/rosout', f, lambda m, i=i: f'agv{i}: no setpoint for'  # type: ignore[misc]
+                              in m.msg) for i in AGVS]  # type: ignore[attr-defined]
     f.reported, f.logged = max(reported), max(logged)
     f.notes.append('controller killed: driver WARN on /diagnostics after '
                    + ', '.join(f'{r:.2f}' for r in reported) + ' s, setpoint-timeout warning '
