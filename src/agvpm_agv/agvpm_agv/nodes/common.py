@@ -11,6 +11,7 @@ and ranges itself.
 from __future__ import annotations
 
 import dataclasses
+import faulthandler
 import os
 import re
 import sys
@@ -116,6 +117,10 @@ def make_executor(kind: str | None = None) -> Executor:
     raise ValueError(f'{EXECUTOR_ENV} must be "events" or "single", not {kind!r}')
 
 
+#: seconds the node's destruction at shutdown may take before the process ends regardless
+CLEANUP_TIMEOUT = 5.0
+
+
 def run_node(factory: Callable[[], Node], name: str, args: list[str] | None = None) -> int:
     """Run a node the Jazzy way: init, spin until Ctrl-C or shutdown, destroy, try_shutdown.
 
@@ -146,7 +151,15 @@ def run_node(factory: Callable[[], Node], name: str, args: list[str] | None = No
             raise
     finally:
         # (no executor.shutdown(): the EventsExecutor's blocks once the context is down)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        # Destroying the node can hang, spinning a core, when the executor still holds one of
+        # its entities (seen: drivers left behind at 60-75 % of a core for an hour after
+        # their launcher went). Past CLEANUP_TIMEOUT the process ends anyway (faulthandler's
+        # watchdog is a C thread: it needs no GIL), with the stacks on stderr and status 1.
+        faulthandler.dump_traceback_later(CLEANUP_TIMEOUT, exit=True)
+        try:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            faulthandler.cancel_dump_traceback_later()
     return 0
