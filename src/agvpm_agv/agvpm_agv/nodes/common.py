@@ -151,15 +151,13 @@ def run_node(factory: Callable[[], Node], name: str, args: list[str] | None = No
             raise
     finally:
         # (no executor.shutdown(): the EventsExecutor's blocks once the context is down)
-        # Destroying the node can hang, spinning a core, when the executor still holds one of
-        # its entities (seen: drivers left behind at 60-75 % of a core for an hour after
-        # their launcher went). Past CLEANUP_TIMEOUT the process ends anyway (faulthandler's
-        # watchdog is a C thread: it needs no GIL), with the stacks on stderr and status 1.
+        # Destroying the node, or the executor as the interpreter ends, can hang spinning a
+        # core (seen: drivers left behind at 60-75 % of a core for an hour after their
+        # launcher went, in rclpy's EventHandler.__exit__). Past CLEANUP_TIMEOUT the process
+        # ends anyway (faulthandler's watchdog is a C thread: it needs no GIL), with the
+        # stacks on stderr and status 1. Left armed: the process is ending.
         faulthandler.dump_traceback_later(CLEANUP_TIMEOUT, exit=True)
-        try:
-            if node is not None:
-                node.destroy_node()
-            rclpy.try_shutdown()
-        finally:
-            faulthandler.cancel_dump_traceback_later()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
     return 0
