@@ -185,11 +185,7 @@ class Controller(Node):
 
     def _on_tick(self) -> None:
         now = time.monotonic()
-        if now - self.last_tick > LATE_FRACTION * self.driver_timeout:
-            # this process was not running (waiting for the CPU): odometry that came
-            # meanwhile may still be queued behind the timers; no driver is judged lost
-            # until it has been taken
-            self.starved_until = now + LATE_TICKS / self.tick_rate
+        self._note_late(now)
         self.last_tick = now
         self._output(self.sup.tick(now), None)
         last = self.status_published
@@ -197,6 +193,12 @@ class Controller(Node):
             self._publish_status(None)  # the counters of the commands since the last one
         if self.diagnostics_code != self.sup.code and now - self.last_diagnostics >= 0.1:
             self.on_diagnostics()
+
+    def _note_late(self, now: float) -> None:
+        """A tick LATE_FRACTION of driver_timeout late: this process was not running, and
+        odometry of meanwhile may still be queued behind the timers (see on_diagnostics)."""
+        if now - self.last_tick > LATE_FRACTION * self.driver_timeout:
+            self.starved_until = now + LATE_TICKS / self.tick_rate
 
     def _on_odom(self, k: int, msg: Odometry) -> None:
         # the twist is in the child frame, which is parallel to world (see the driver)
@@ -330,8 +332,7 @@ class Controller(Node):
             self.marker_pub.publish(marker_array(stamp, self.sup.last_outputs, self.config))
         # a driver that falls silent is reported within driver_timeout, not at 1 Hz only
         now = time.monotonic()
-        if now - self.last_tick > LATE_FRACTION * self.driver_timeout:
-            self.starved_until = now + LATE_TICKS / self.tick_rate  # see _on_tick
+        self._note_late(now)
         if any(
                 not self.driver_fault_reported[k] and not math.isinf(self.driver_seen[k])
                 and now - self.driver_seen[k] > self.driver_timeout for k in range(3)):
