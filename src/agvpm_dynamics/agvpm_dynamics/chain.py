@@ -46,9 +46,12 @@ from agvpm_dynamics.platform import LegForces, platform_inverse_dynamics
 from agvpm_dynamics.platform import _constants as _forces_constants
 from agvpm_dynamics.platform import _single as _forces_single
 from agvpm_kinematics import Mechanism, PlatformIK, platform_ik
+from agvpm_kinematics.ik import _AT as _IK_FIELDS
 from agvpm_kinematics.ik import SINGULAR_TOL
 from agvpm_kinematics.ik import _pack_single as _ik_pack_single
 from agvpm_kinematics.ik import _single_legs as _ik_single_legs
+
+_P, _R, _X, _Y = (_IK_FIELDS[name] for name in ('p', 'r', 'x', 'y'))
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -564,9 +567,9 @@ class ChainStepper:
         legs = _ik_single_legs(mech, ball_top, _floats3('q', q), R_f, rates, _IK_TOL2)
         ik = _ik_pack_single(legs, ball_top, (), 3 if jerk else 2)
         forces = _forces_single(ball_top, _forces_constants(mech, config.platform),
-                                config.limits, [res['p'] for res in legs],
-                                [res['r'] for res in legs], [res['x'] for res in legs],
-                                [res['y'] for res in legs], R_f, rates[1], rates[3], rates[2])
+                                config.limits, [res[_P] for res in legs],
+                                [res[_R] for res in legs], [res[_X] for res in legs],
+                                [res[_Y] for res in legs], R_f, rates[1], rates[3], rates[2])
         assert ik.b_dot is not None and ik.b_ddot is not None
         motion = self._tracker.update(ik.b_dot, ik.b_ddot, ik.b_dddot, dt=dt)
         self._t_prev = t

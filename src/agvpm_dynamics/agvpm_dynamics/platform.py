@@ -89,6 +89,8 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from agvpm_kinematics import compiled
+
 from agvpm_dynamics.params import DynamicsLimits, PlatformParams
 
 FloatArray = NDArray[np.float64]
@@ -191,8 +193,10 @@ class LegForces:
 
 # --------------------------------------------------------------------------- component algebra
 # Written once on components so that the same code runs on numpy arrays of samples (batches,
-# processed in cache-sized chunks) and on Python floats (one sample, where numpy's per-call
-# overhead would dominate). Legs are separate variables; a vector is a tuple of 3 components.
+# processed in cache-sized chunks), on Python floats (one sample, where numpy's per-call
+# overhead would dominate) and compiled by numba for large batches (see
+# agvpm_kinematics.compiled: tuples only, no lists). Legs are separate variables; a vector is
+# a tuple of 3 components. The results of all three are identical bit for bit.
 Vec = Sequence[Any]
 _CHUNK = 4096
 _DEFAULT_LIMITS = DynamicsLimits()
@@ -252,75 +256,78 @@ def _wrench_core(mass: float, gravity: Vec, inertia: Sequence[float], R: Sequenc
     return force, moment
 
 
-_LEG_TRIPLES = ((0, 1, 2), (1, 2, 0), (2, 0, 1))
-
-
-def _legs_core(s: list[Vec], y: list[Vec], force: Vec, moment: Vec, l2: float,
+def _legs_core(s: Sequence[Vec], y: Sequence[Vec], force: Vec, moment: Vec, l2: float,
                recip: Callable[[Any], Any], sqrt: Callable[[Any], Any]
-               ) -> tuple[list[Vec], Any]:
+               ) -> tuple[tuple[Vec, Vec, Vec], Any]:
     """Closed-form leg forces on the platform and the condition number (module docstring).
 
     ``s``: levers (3 legs), ``y``: force-plane normals ``y_leg``; ``force``, ``moment``: the
     wrench the legs must apply about the mass centre; ``l2``: squared length scale.
-    Written out on components (no helper calls): it is the bulk of one sample's cost.
+    Written out on components, with tuples only (no lists): the same code runs on floats, on
+    arrays and compiled (:mod:`agvpm_kinematics.compiled`).
     """
+    s0, s1, s2 = s[0], s[1], s[2]
+    y0, y1, y2 = y[0], y[1], y[2]
+    # n . f_i is the moment of f_i about the edge line s_j s_k (the same normal for every i).
+    e1x, e1y, e1z = s1[0] - s0[0], s1[1] - s0[1], s1[2] - s0[2]
+    e2x, e2y, e2z = s2[0] - s0[0], s2[1] - s0[1], s2[2] - s0[2]
+    n = (e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x)
+    h0 = y0[0] * s0[0] + y0[1] * s0[1] + y0[2] * s0[2]
+    h1 = y1[0] * s1[0] + y1[1] * s1[1] + y1[2] * s1[2]
+    h2 = y2[0] * s2[0] + y2[1] * s2[1] + y2[2] * s2[2]
+    f0, rows0, cols0 = _one_leg(s0, s1, s2, y0, y1, y2, h0, h1, h2, n, force, moment, l2, recip)
+    f1, rows1, cols1 = _one_leg(s1, s2, s0, y1, y2, y0, h1, h2, h0, n, force, moment, l2, recip)
+    f2, rows2, cols2 = _one_leg(s2, s0, s1, y2, y0, y1, h2, h0, h1, n, force, moment, l2, recip)
+    return (f0, f1, f2), sqrt((cols0 + cols1 + cols2) * (rows0 + rows1 + rows2))
+
+
+def _one_leg(si: Vec, sj: Vec, sk: Vec, yi: Vec, yj: Vec, yk: Vec, hi: Any, hj: Any, hk: Any,
+             n: Vec, force: Vec, moment: Vec, l2: float, recip: Callable[[Any], Any]
+             ) -> tuple[Vec, Any, Any]:
+    """Force of leg i (the others j, k) and its terms of the condition number."""
     fx, fy, fz = force
     hx, hy, hz = moment
-    # n . f_i is the moment of f_i about the edge line s_j s_k (the same normal for every i).
-    s0x, s0y, s0z = s[0]
-    e1x, e1y, e1z = s[1][0] - s0x, s[1][1] - s0y, s[1][2] - s0z
-    e2x, e2y, e2z = s[2][0] - s0x, s[2][1] - s0y, s[2][2] - s0z
-    nx = e1y * e2z - e1z * e2y
-    ny = e1z * e2x - e1x * e2z
-    nz = e1x * e2y - e1y * e2x
-    h = [yi[0] * si[0] + yi[1] * si[1] + yi[2] * si[2] for yi, si in zip(y, s, strict=True)]
-    forces: list[Vec] = []
-    cols = 0.0
-    inv_rows = 0.0
-    for i, j, k in _LEG_TRIPLES:
-        six, siy, siz = s[i]
-        sjx, sjy, sjz = s[j]
-        skx, sky, skz = s[k]
-        yix, yiy, yiz = y[i]
-        yjx, yjy, yjz = y[j]
-        ykx, yky, ykz = y[k]
-        hj, hk = h[j], h[k]
-        # Edge line E_i through s_j, s_k: Pluecker direction u_e and moment m_e. The moment
-        # of the wrench about a line (u, m) is u . H + m . F.
-        uex, uey, uez = skx - sjx, sky - sjy, skz - sjz
-        mex = sjy * skz - sjz * sky
-        mey = sjz * skx - sjx * skz
-        mez = sjx * sky - sjy * skx
-        g = uex * hx + uey * hy + uez * hz + (mex * fx + mey * fy + mez * fz)
-        # Line M_i where the force planes y_j . (p - s_j) = 0 and y_k . (p - s_k) = 0 meet:
-        # direction y_j x y_k, moment h_k y_j - h_j y_k.
-        umx = yjy * ykz - yjz * yky
-        umy = yjz * ykx - yjx * ykz
-        umz = yjx * yky - yjy * ykx
-        mmx, mmy, mmz = hk * yjx - hj * ykx, hk * yjy - hj * yky, hk * yjz - hj * ykz
-        kk = umx * hx + umy * hy + umz * hz + (mmx * fx + mmy * fy + mmz * fz)
-        # The moment of a force f through s_i about M_i is v . f, v = u_m x s_i + m_m.
-        vx = umy * siz - umz * siy + mmx
-        vy = umz * six - umx * siz + mmy
-        vz = umx * siy - umy * six + mmz
-        # n . f = g, v . f = kk, y . f = 0 (eq 26)  ->  f = (g v x y + kk y x n) / det.
-        wx, wy, wz = vy * yiz - vz * yiy, vz * yix - vx * yiz, vx * yiy - vy * yix    # v x y
-        tx, ty, tz = yiy * nz - yiz * ny, yiz * nx - yix * nz, yix * ny - yiy * nx    # y x n
-        inv_det = recip(nx * wx + ny * wy + nz * wz)
-        a, b = g * inv_det, kk * inv_det
-        forces.append((a * wx + b * tx, a * wy + b * ty, a * wz + b * tz))
-        # Frobenius norms of J_n and J_n^-1 (moments divided by L): the rows of J_n^-1 for
-        # leg i are (v x y) E + (y x n) M over det, with E = (m_e, L u_e), M = (m_m, L u_m)
-        # acting on (F, H / L); the columns [b; s x b / L] for an orthonormal basis b of the
-        # force plane sum to 2 + (|s|^2 + (s . y)^2) / L^2.
-        ee = mex * mex + mey * mey + mez * mez + l2 * (uex * uex + uey * uey + uez * uez)
-        mm = mmx * mmx + mmy * mmy + mmz * mmz + l2 * (umx * umx + umy * umy + umz * umz)
-        em = mex * mmx + mey * mmy + mez * mmz + l2 * (uex * umx + uey * umy + uez * umz)
-        inv_rows = inv_rows + ((wx * wx + wy * wy + wz * wz) * ee
-                               + 2.0 * (wx * tx + wy * ty + wz * tz) * em
-                               + (tx * tx + ty * ty + tz * tz) * mm) * (inv_det * inv_det)
-        cols = cols + 2.0 + (six * six + siy * siy + siz * siz + h[i] * h[i]) / l2
-    return forces, sqrt(cols * inv_rows)
+    nx, ny, nz = n
+    six, siy, siz = si
+    sjx, sjy, sjz = sj
+    skx, sky, skz = sk
+    yix, yiy, yiz = yi
+    yjx, yjy, yjz = yj
+    ykx, yky, ykz = yk
+    # Edge line E_i through s_j, s_k: Pluecker direction u_e and moment m_e. The moment
+    # of the wrench about a line (u, m) is u . H + m . F.
+    uex, uey, uez = skx - sjx, sky - sjy, skz - sjz
+    mex = sjy * skz - sjz * sky
+    mey = sjz * skx - sjx * skz
+    mez = sjx * sky - sjy * skx
+    g = uex * hx + uey * hy + uez * hz + (mex * fx + mey * fy + mez * fz)
+    # Line M_i where the force planes y_j . (p - s_j) = 0 and y_k . (p - s_k) = 0 meet:
+    # direction y_j x y_k, moment h_k y_j - h_j y_k.
+    umx = yjy * ykz - yjz * yky
+    umy = yjz * ykx - yjx * ykz
+    umz = yjx * yky - yjy * ykx
+    mmx, mmy, mmz = hk * yjx - hj * ykx, hk * yjy - hj * yky, hk * yjz - hj * ykz
+    kk = umx * hx + umy * hy + umz * hz + (mmx * fx + mmy * fy + mmz * fz)
+    # The moment of a force f through s_i about M_i is v . f, v = u_m x s_i + m_m.
+    vx = umy * siz - umz * siy + mmx
+    vy = umz * six - umx * siz + mmy
+    vz = umx * siy - umy * six + mmz
+    # n . f = g, v . f = kk, y . f = 0 (eq 26)  ->  f = (g v x y + kk y x n) / det.
+    wx, wy, wz = vy * yiz - vz * yiy, vz * yix - vx * yiz, vx * yiy - vy * yix    # v x y
+    tx, ty, tz = yiy * nz - yiz * ny, yiz * nx - yix * nz, yix * ny - yiy * nx    # y x n
+    inv_det = recip(nx * wx + ny * wy + nz * wz)
+    a, b = g * inv_det, kk * inv_det
+    # Frobenius norms of J_n and J_n^-1 (moments divided by L): the rows of J_n^-1 for
+    # leg i are (v x y) E + (y x n) M over det, with E = (m_e, L u_e), M = (m_m, L u_m)
+    # acting on (F, H / L); the columns [b; s x b / L] for an orthonormal basis b of the
+    # force plane sum to 2 + (|s|^2 + (s . y)^2) / L^2.
+    ee = mex * mex + mey * mey + mez * mez + l2 * (uex * uex + uey * uey + uez * uez)
+    mm = mmx * mmx + mmy * mmy + mmz * mmz + l2 * (umx * umx + umy * umy + umz * umz)
+    em = mex * mmx + mey * mmy + mez * mmz + l2 * (uex * umx + uey * umy + uez * umz)
+    rows = ((wx * wx + wy * wy + wz * wz) * ee + 2.0 * (wx * tx + wy * ty + wz * tz) * em
+            + (tx * tx + ty * ty + tz * tz) * mm) * (inv_det * inv_det)
+    cols = 2.0 + (six * six + siy * siy + siz * siz + hi * hi) / l2
+    return (a * wx + b * tx, a * wy + b * ty, a * wz + b * tz), rows, cols
 
 
 def _vecs_of(a: NDArray[np.float64]) -> list[Vec]:
@@ -465,6 +472,39 @@ def _single(ball_top: bool, consts: tuple[float, float, tuple[float, ...], tuple
     )
 
 
+def _numpy_loop(ball_top: bool, consts: tuple[float, float, tuple[float, ...], tuple[float, ...]],
+                p_abs: FloatArray, r: FloatArray, x_leg: FloatArray, y_leg: FloatArray,
+                R_: FloatArray, omega_: FloatArray, omega_dot_: FloatArray,
+                q_ddot_: FloatArray, force: FloatArray, force_on_agv: FloatArray,
+                moment: FloatArray, axial: FloatArray, transverse: FloatArray,
+                normal: FloatArray, mu: FloatArray, condition: FloatArray) -> None:
+    """The cores on (n,) component arrays, chunk by chunk, into the component-major
+    outputs of :func:`platform_inverse_dynamics`."""
+    l2, mass, gravity, inertia = consts
+    n = R_.shape[0]
+    with np.errstate(divide='ignore', invalid='ignore'):
+        for start in range(0, n, _CHUNK):
+            c = slice(start, min(start + _CHUNK, n))
+            p_c, r_c, x_c, y_c = (_vecs_of(a[c]) for a in (p_abs, r, x_leg, y_leg))
+            wrench = _wrench_core(mass, gravity, inertia,
+                                  tuple(np.ascontiguousarray(R_[c].T)),
+                                  _vec_of(omega_[c]), _vec_of(omega_dot_[c]),
+                                  _vec_of(q_ddot_[c]))
+            f, condition[c] = _legs_core(_leg_inputs(ball_top, p_c, r_c), y_c, *wrench, l2,
+                                         _recip_plain, np.sqrt)
+            for i in range(3):
+                fi, ri = f[i], r_c[i]
+                mom = _cross(fi, ri)  # -r x f
+                axial[i, c] = _dot(fi, ri) / np.sqrt(_dot(ri, ri))
+                transverse[i, c] = _dot(fi, x_c[i])
+                normal[i, c] = fi[2]
+                mu[i, c] = np.sqrt(fi[0] * fi[0] + fi[1] * fi[1]) / fi[2]
+                for k in range(3):
+                    force[k, i, c] = fi[k]
+                    np.negative(fi[k], out=force_on_agv[k, i, c])
+                    moment[k, i, c] = mom[k]
+
+
 def platform_inverse_dynamics(
     mech: MechanismLike,
     params: PlatformParams,
@@ -503,8 +543,9 @@ def platform_inverse_dynamics(
     -------
     LegForces
         Batch shape S is the broadcast of the inputs' leading shapes. A single sample
-        (S = ()) is computed on Python floats, a batch on numpy arrays in chunks; both run
-        the same arithmetic.
+        (S = ()) is computed on Python floats, a batch on numpy arrays in chunks or, from
+        ``agvpm_kinematics.compiled.MIN_BATCH`` samples on, compiled (numba); all run the
+        same arithmetic, with identical results.
     """
     limits = _DEFAULT_LIMITS if limits is None else limits
     if mech.layout not in LAYOUTS:
@@ -537,27 +578,15 @@ def platform_inverse_dynamics(
     force, force_on_agv, moment = (block[9 * i:9 * i + 9].reshape(3, 3, n) for i in range(3))
     axial, transverse, normal, mu = (block[27 + 3 * i:30 + 3 * i] for i in range(4))
     condition: FloatArray = block[39]
-    with np.errstate(divide='ignore', invalid='ignore'):
-        for start in range(0, n, _CHUNK):
-            c = slice(start, min(start + _CHUNK, n))
-            p_c, r_c, x_c, y_c = (_vecs_of(a[c]) for a in (p_abs, r, x_leg, y_leg))
-            wrench = _wrench_core(consts[1], gravity, inertia,
-                                  tuple(np.ascontiguousarray(R_[c].T)),
-                                  _vec_of(omega_[c]), _vec_of(omega_dot_[c]),
-                                  _vec_of(q_ddot_[c]))
-            f, condition[c] = _legs_core(_leg_inputs(ball_top, p_c, r_c), y_c, *wrench, l2,
-                                         _recip_plain, np.sqrt)
-            for i in range(3):
-                fi, ri = f[i], r_c[i]
-                mom = _cross(fi, ri)  # -r x f
-                axial[i, c] = _dot(fi, ri) / np.sqrt(_dot(ri, ri))
-                transverse[i, c] = _dot(fi, x_c[i])
-                normal[i, c] = fi[2]
-                mu[i, c] = np.sqrt(fi[0] * fi[0] + fi[1] * fi[1]) / fi[2]
-                for k in range(3):
-                    force[k, i, c] = fi[k]
-                    np.negative(fi[k], out=force_on_agv[k, i, c])
-                    moment[k, i, c] = mom[k]
+    if compiled.use(n):
+        from ._platform_compiled import leg_forces_loop
+
+        leg_forces_loop(ball_top, l2, consts[1], gravity, inertia, p_abs, r, x_leg, y_leg,
+                        np.ascontiguousarray(R_), omega_, omega_dot_, q_ddot_, force,
+                        force_on_agv, moment, axial, transverse, normal, mu, condition)
+    else:
+        _numpy_loop(ball_top, consts, p_abs, r, x_leg, y_leg, R_, omega_, omega_dot_, q_ddot_,
+                    force, force_on_agv, moment, axial, transverse, normal, mu, condition)
     condition[~np.isfinite(condition)] = _INF
     lift_off = normal <= 0.0
     mu[lift_off] = _INF

@@ -86,10 +86,12 @@ pose and stay finite.
 Implementation
 --------------
 The arithmetic is written once, on components, so that the same code runs on numpy arrays
-(batches, processed in cache-sized chunks with legs by samples ``(3, n)``) and on Python floats
-(a single pose, where numpy's per-call overhead would dominate). Both paths perform the same
-IEEE operations in the same order and call the same numpy functions for ``atan2``/``asin``,
-so their results are identical.
+(batches, processed in cache-sized chunks with legs by samples ``(3, n)``), on Python floats
+(a single pose, where numpy's per-call overhead would dominate) and, for batches of at least
+``compiled.MIN_BATCH`` samples, compiled by numba in a loop over samples (see
+:mod:`agvpm_kinematics.compiled`; ``AGVPM_JIT=0`` turns it off). All paths perform the same
+IEEE operations in the same order and take ``atan2``/``asin`` from numpy, so their results
+are identical bit for bit (the tests hold them to that).
 """
 
 from __future__ import annotations
@@ -102,6 +104,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from . import compiled
 from .mechanism import Mechanism
 
 __all__ = ['PlatformIK', 'platform_ik', 'SINGULAR_TOL']
@@ -117,6 +120,10 @@ _CHUNK = 4096
 _NAN = math.nan
 _VEC_NAMES = ('p', 'top', 'b', 'r', 'x', 'y', 'z', 'bd', 'bdd', 'bddd')
 _SCA_NAMES = ('gd', 'gdd', 'gddd')
+#: Positions in the tuple a layout core returns (tuples, not dicts: numba compiles them).
+_FIELDS = ('ok', 'p', 'top', 'r', 'b', 'x', 'y', 'z', 'sin_g', 'cos_g', 'sin_e',
+           'gd', 'bd', 'gdd', 'bdd', 'gddd', 'bddd')
+_AT = {name: i for i, name in enumerate(_FIELDS)}
 Vec = Sequence[Any]   # three components: floats or broadcastable arrays
 
 
@@ -188,18 +195,20 @@ def _bad_array(ok: NDArray[np.bool_]) -> NDArray[np.float64]:
 
 # --------------------------------------------------------------------------- layout cores
 # Written out on scalar components (no helper calls, few tuples): for one pose the cost is
-# that of the Python operations themselves, and every tuple or dict made is work for the
-# garbage collector too.
+# that of the Python operations themselves, and every tuple made is work for the garbage
+# collector too. Numba compiles them as they are (agvpm_kinematics.compiled), hence: one
+# return of a fixed tuple (positions in _FIELDS; the levels not requested hold
+# placeholders) and p_z as an argument (None: no heights, its terms skipped).
 
-def _core_ball_top(leg: tuple[Any, ...], q: Vec, R: Sequence[Any],
+def _core_ball_top(leg: tuple[Any, ...], pz: Any, q: Vec, R: Sequence[Any],
                    rates: Sequence[Vec], tol2: float, sqrt: Callable[[Any], Any],
-                   bad_of: Callable[[Any], Any]) -> dict[str, Any]:
+                   bad_of: Callable[[Any], Any]) -> tuple[Any, ...]:
     """Ball joints at the platform (paper 2.1): eqs. 1-4 and the rates derived above.
 
     ``rates``: ``(q_dot, omega, q_ddot, omega_dot, q_dddot, omega_ddot)`` up to the
     requested level (0, 2, 4 or 6 vectors).
     """
-    l_i, inv_l, px, py, pz, sa, ca = leg
+    l_i, inv_l, px, py, _, sa, ca = leg   # p_z: the argument pz (None: zero, terms skipped)
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
     if pz is None:
         p0, p1, p2 = r00 * px + r01 * py, r10 * px + r11 * py, r20 * px + r21 * py
@@ -218,55 +227,50 @@ def _core_ball_top(leg: tuple[Any, ...], q: Vec, R: Sequence[Any],
     rz = t2 + bad                         # l_i sin(beta)
     r0, r1 = lc * sa, lc * ca             # eq. 2
     xr0, xr1 = -rz * sa, -rz * ca         # x_leg x r = l_i (cos(b) n3 - sin(b) d); z: lc
-    res: dict[str, Any] = {
-        'ok': ok, 'p': (p0, p1, p2), 'top': (t0, t1, t2), 'r': (r0, r1, rz),
-        'b': (t0 - r0, t1 - r1, bad), 'x': (ca, -sa, 0.0), 'y': (sin_g * sa, sin_g * ca, -cos_g),
-        'z': (cos_g * sa, cos_g * ca, sin_g), 'sin_g': sin_g, 'cos_g': cos_g, 'sin_e': sin_g,
-    }
-    if not rates:
-        return res
-    (v0, v1, v2), (w0, w1, w2) = rates[0], rates[1]
-    wp0, wp1, wp2 = w1 * p2 - w2 * p1, w2 * p0 - w0 * p2, w0 * p1 - w1 * p0     # w x p
-    gd = (v2 + wp2) / lc                  # top_dot_z = l_i cos(beta) beta_dot
-    res['gd'] = gd
-    res['bd'] = (v0 + wp0 - gd * xr0, v1 + wp1 - gd * xr1, bad)
-    if len(rates) < 4:
-        return res
-    (a0, a1, a2), (u0, u1, u2) = rates[2], rates[3]
-    ap0, ap1, ap2 = u1 * p2 - u2 * p1, u2 * p0 - u0 * p2, u0 * p1 - u1 * p0     # wd x p
-    ww0, ww1, ww2 = w1 * wp2 - w2 * wp1, w2 * wp0 - w0 * wp2, w0 * wp1 - w1 * wp0
-    g2 = gd * gd
-    gdd = (a2 + ap2 + ww2 + g2 * rz) / lc
-    res['gdd'] = gdd
-    res['bdd'] = (a0 + ap0 + ww0 + g2 * r0 - gdd * xr0, a1 + ap1 + ww1 + g2 * r1 - gdd * xr1,
-                  bad)
-    if len(rates) < 6:
-        return res
-    # Jerk (module docstring): q_dddot + P3(p) + 3 gd gdd r + gd^3 (x x r), less gddd x x r.
-    (j0, j1, j2), (k0, k1, k2) = rates[4], rates[5]
-    d0, d1, d2 = ap0 + ww0, ap1 + ww1, ap2 + ww2                                 # p_ddot
-    k_r = 3.0 * gd * gdd
-    k_xr = g2 * gd
-    m0 = (j0 + (k1 * p2 - k2 * p1) + 2.0 * (u1 * wp2 - u2 * wp1) + (w1 * d2 - w2 * d1)
-          + k_r * r0 + k_xr * xr0)
-    m1 = (j1 + (k2 * p0 - k0 * p2) + 2.0 * (u2 * wp0 - u0 * wp2) + (w2 * d0 - w0 * d2)
-          + k_r * r1 + k_xr * xr1)
-    m2 = (j2 + (k0 * p1 - k1 * p0) + 2.0 * (u0 * wp1 - u1 * wp0) + (w0 * d1 - w1 * d0)
-          + k_r * rz + k_xr * lc)
-    gddd = m2 / lc
-    res['gddd'] = gddd
-    res['bddd'] = (m0 - gddd * xr0, m1 - gddd * xr1, bad)
-    return res
+    n_rates = len(rates)
+    gd = gdd = gddd = bad                 # placeholders of the levels not requested
+    bd = bdd = bddd = (bad, bad, bad)
+    if n_rates >= 2:
+        (v0, v1, v2), (w0, w1, w2) = rates[0], rates[1]
+        wp0, wp1, wp2 = w1 * p2 - w2 * p1, w2 * p0 - w0 * p2, w0 * p1 - w1 * p0  # w x p
+        gd = (v2 + wp2) / lc              # top_dot_z = l_i cos(beta) beta_dot
+        bd = (v0 + wp0 - gd * xr0, v1 + wp1 - gd * xr1, bad)
+        if n_rates >= 4:
+            (a0, a1, a2), (u0, u1, u2) = rates[2], rates[3]
+            ap0, ap1, ap2 = u1 * p2 - u2 * p1, u2 * p0 - u0 * p2, u0 * p1 - u1 * p0  # wd x p
+            ww0, ww1, ww2 = w1 * wp2 - w2 * wp1, w2 * wp0 - w0 * wp2, w0 * wp1 - w1 * wp0
+            g2 = gd * gd
+            gdd = (a2 + ap2 + ww2 + g2 * rz) / lc
+            bdd = (a0 + ap0 + ww0 + g2 * r0 - gdd * xr0, a1 + ap1 + ww1 + g2 * r1 - gdd * xr1,
+                   bad)
+            if n_rates >= 6:
+                # Jerk (module docstring): q_dddot + P3(p) + 3 gd gdd r + gd^3 (x x r),
+                # less gddd x x r.
+                (j0, j1, j2), (k0, k1, k2) = rates[4], rates[5]
+                d0, d1, d2 = ap0 + ww0, ap1 + ww1, ap2 + ww2                     # p_ddot
+                k_r = 3.0 * gd * gdd
+                k_xr = g2 * gd
+                m0 = (j0 + (k1 * p2 - k2 * p1) + 2.0 * (u1 * wp2 - u2 * wp1)
+                      + (w1 * d2 - w2 * d1) + k_r * r0 + k_xr * xr0)
+                m1 = (j1 + (k2 * p0 - k0 * p2) + 2.0 * (u2 * wp0 - u0 * wp2)
+                      + (w2 * d0 - w0 * d2) + k_r * r1 + k_xr * xr1)
+                m2 = (j2 + (k0 * p1 - k1 * p0) + 2.0 * (u0 * wp1 - u1 * wp0)
+                      + (w0 * d1 - w1 * d0) + k_r * rz + k_xr * lc)
+                gddd = m2 / lc
+                bddd = (m0 - gddd * xr0, m1 - gddd * xr1, bad)
+    return (ok, (p0, p1, p2), (t0, t1, t2), (r0, r1, rz), (t0 - r0, t1 - r1, bad),
+            (ca, -sa, 0.0), (sin_g * sa, sin_g * ca, -cos_g), (cos_g * sa, cos_g * ca, sin_g),
+            sin_g, cos_g, sin_g, gd, bd, gdd, bdd, gddd, bddd)
 
 
-def _core_ball_bottom(leg: tuple[Any, ...], q: Vec, R: Sequence[Any],
+def _core_ball_bottom(leg: tuple[Any, ...], pz: Any, q: Vec, R: Sequence[Any],
                       rates: Sequence[Vec], tol2: float, sqrt: Callable[[Any], Any],
-                      bad_of: Callable[[Any], Any]) -> dict[str, Any]:
+                      bad_of: Callable[[Any], Any]) -> tuple[Any, ...]:
     """Ball joints on the AGVs (paper 2.2): eqs. 1, 14-16 and the rates derived above.
 
     ``rates`` as for :func:`_core_ball_top`.
     """
-    l_i, inv_l, px, py, pz, sa, ca = leg
+    l_i, inv_l, px, py, _, sa, ca = leg   # p_z: the argument pz (None: zero, terms skipped)
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
     if pz is None:
         p0, p1, p2 = r00 * px + r01 * py, r10 * px + r11 * py, r20 * px + r21 * py
@@ -296,56 +300,52 @@ def _core_ball_bottom(leg: tuple[Any, ...], q: Vec, R: Sequence[Any],
     ls_ = l_i * s_
     xr0, xr1 = l_i * n0, l_i * n1         # x_leg x r = l_i (cos u - sin d) = -l_i y_leg
     e0, e1, e2 = p0 - r0, p1 - r1, -q2    # b - q (b_z = 0)
-    res: dict[str, Any] = {
-        'ok': ok, 'p': (p0, p1, p2), 'top': (t0, t1, t2), 'r': (r0, r1, rz),
-        'b': (q0 + e0, q1 + e1, bad), 'x': (x0, x1, x2), 'y': (-n0, -n1, -s_),
-        'z': (z0, z1, sin_e), 'sin_g': sin_g, 'cos_g': cos_g, 'sin_e': sin_e,
-    }
-    if not rates:
-        return res
-    (v0, v1, v2), (w0, w1, w2) = rates[0], rates[1]
-    we0, we1, we2 = w1 * e2 - w2 * e1, w2 * e0 - w0 * e2, w0 * e1 - w1 * e0     # w x e
-    gd = (v2 + we2) / ls_
-    res['gd'] = gd
-    res['bd'] = (v0 + we0 - gd * xr0, v1 + we1 - gd * xr1, bad)
-    if len(rates) < 4:
-        return res
-    (a0, a1, a2), (u0, u1, u2) = rates[2], rates[3]
-    ae0, ae1, ae2 = u1 * e2 - u2 * e1, u2 * e0 - u0 * e2, u0 * e1 - u1 * e0     # wd x e
-    ww0, ww1, ww2 = w1 * we2 - w2 * we1, w2 * we0 - w0 * we2, w0 * we1 - w1 * we0
-    c1 = 2.0 * gd * (w0 * r0 + w1 * r1 + w2 * rz)
-    c2 = gd * (2.0 * (w0 * x0 + w1 * x1 + w2 * x2) + gd)
-    gdd = (a2 + ae2 + ww2 - c1 * x2 + c2 * rz) / ls_
-    res['gdd'] = gdd
-    res['bdd'] = (a0 + ae0 + ww0 - c1 * x0 + c2 * r0 - gdd * xr0,
-                  a1 + ae1 + ww1 - c1 * x1 + c2 * r1 - gdd * xr1, bad)
-    if len(rates) < 6:
-        return res
-    # Jerk (module docstring): q_dddot + P3(e) + 3 gd gdd r + gd^3 (x x r)
-    # - 3 (wd x d1 + w x (w x d1 + d2)), less gddd x x r.
-    (j0, j1, j2), (k0, k1, k2) = rates[4], rates[5]
-    h0, h1, h2 = ae0 + ww0, ae1 + ww1, ae2 + ww2                                 # e_ddot
-    g2 = gd * gd
-    k_r = 3.0 * gd * gdd
-    k_xr = g2 * gd
-    # f = w x d1 + d2 with d1 = gd xr, d2 = gdd xr - gd^2 r
-    wx0, wx1, wx2 = w1 * ls_ - w2 * xr1, w2 * xr0 - w0 * ls_, w0 * xr1 - w1 * xr0   # w x xr
-    f0 = gd * wx0 + gdd * xr0 - g2 * r0
-    f1 = gd * wx1 + gdd * xr1 - g2 * r1
-    f2 = gd * wx2 + gdd * ls_ - g2 * rz
-    m0 = (j0 + (k1 * e2 - k2 * e1) + 2.0 * (u1 * we2 - u2 * we1) + (w1 * h2 - w2 * h1)
-          + k_r * r0 + k_xr * xr0
-          - 3.0 * (gd * (u1 * ls_ - u2 * xr1) + (w1 * f2 - w2 * f1)))
-    m1 = (j1 + (k2 * e0 - k0 * e2) + 2.0 * (u2 * we0 - u0 * we2) + (w2 * h0 - w0 * h2)
-          + k_r * r1 + k_xr * xr1
-          - 3.0 * (gd * (u2 * xr0 - u0 * ls_) + (w2 * f0 - w0 * f2)))
-    m2 = (j2 + (k0 * e1 - k1 * e0) + 2.0 * (u0 * we1 - u1 * we0) + (w0 * h1 - w1 * h0)
-          + k_r * rz + k_xr * ls_
-          - 3.0 * (gd * (u0 * xr1 - u1 * xr0) + (w0 * f1 - w1 * f0)))
-    gddd = m2 / ls_
-    res['gddd'] = gddd
-    res['bddd'] = (m0 - gddd * xr0, m1 - gddd * xr1, bad)
-    return res
+    n_rates = len(rates)
+    gd = gdd = gddd = bad                 # placeholders of the levels not requested
+    bd = bdd = bddd = (bad, bad, bad)
+    if n_rates >= 2:
+        (v0, v1, v2), (w0, w1, w2) = rates[0], rates[1]
+        we0, we1, we2 = w1 * e2 - w2 * e1, w2 * e0 - w0 * e2, w0 * e1 - w1 * e0  # w x e
+        gd = (v2 + we2) / ls_
+        bd = (v0 + we0 - gd * xr0, v1 + we1 - gd * xr1, bad)
+        if n_rates >= 4:
+            (a0, a1, a2), (u0, u1, u2) = rates[2], rates[3]
+            ae0, ae1, ae2 = u1 * e2 - u2 * e1, u2 * e0 - u0 * e2, u0 * e1 - u1 * e0  # wd x e
+            ww0, ww1, ww2 = w1 * we2 - w2 * we1, w2 * we0 - w0 * we2, w0 * we1 - w1 * we0
+            c1 = 2.0 * gd * (w0 * r0 + w1 * r1 + w2 * rz)
+            c2 = gd * (2.0 * (w0 * x0 + w1 * x1 + w2 * x2) + gd)
+            gdd = (a2 + ae2 + ww2 - c1 * x2 + c2 * rz) / ls_
+            bdd = (a0 + ae0 + ww0 - c1 * x0 + c2 * r0 - gdd * xr0,
+                   a1 + ae1 + ww1 - c1 * x1 + c2 * r1 - gdd * xr1, bad)
+            if n_rates >= 6:
+                # Jerk (module docstring): q_dddot + P3(e) + 3 gd gdd r + gd^3 (x x r)
+                # - 3 (wd x d1 + w x (w x d1 + d2)), less gddd x x r.
+                (j0, j1, j2), (k0, k1, k2) = rates[4], rates[5]
+                h0, h1, h2 = ae0 + ww0, ae1 + ww1, ae2 + ww2                     # e_ddot
+                g2 = gd * gd
+                k_r = 3.0 * gd * gdd
+                k_xr = g2 * gd
+                # f = w x d1 + d2 with d1 = gd xr, d2 = gdd xr - gd^2 r
+                wx0 = w1 * ls_ - w2 * xr1                                        # w x xr
+                wx1 = w2 * xr0 - w0 * ls_
+                wx2 = w0 * xr1 - w1 * xr0
+                f0 = gd * wx0 + gdd * xr0 - g2 * r0
+                f1 = gd * wx1 + gdd * xr1 - g2 * r1
+                f2 = gd * wx2 + gdd * ls_ - g2 * rz
+                m0 = (j0 + (k1 * e2 - k2 * e1) + 2.0 * (u1 * we2 - u2 * we1)
+                      + (w1 * h2 - w2 * h1) + k_r * r0 + k_xr * xr0
+                      - 3.0 * (gd * (u1 * ls_ - u2 * xr1) + (w1 * f2 - w2 * f1)))
+                m1 = (j1 + (k2 * e0 - k0 * e2) + 2.0 * (u2 * we0 - u0 * we2)
+                      + (w2 * h0 - w0 * h2) + k_r * r1 + k_xr * xr1
+                      - 3.0 * (gd * (u2 * xr0 - u0 * ls_) + (w2 * f0 - w0 * f2)))
+                m2 = (j2 + (k0 * e1 - k1 * e0) + 2.0 * (u0 * we1 - u1 * we0)
+                      + (w0 * h1 - w1 * h0) + k_r * rz + k_xr * ls_
+                      - 3.0 * (gd * (u0 * xr1 - u1 * xr0) + (w0 * f1 - w1 * f0)))
+                gddd = m2 / ls_
+                bddd = (m0 - gddd * xr0, m1 - gddd * xr1, bad)
+    return (ok, (p0, p1, p2), (t0, t1, t2), (r0, r1, rz), (q0 + e0, q1 + e1, bad),
+            (x0, x1, x2), (-n0, -n1, -s_), (z0, z1, sin_e), sin_g, cos_g, sin_e,
+            gd, bd, gdd, bdd, gddd, bddd)
 
 
 # --------------------------------------------------------------------------- public entry
@@ -450,35 +450,41 @@ def _single(mech: Mechanism, ball_top: bool, shape: tuple[int, ...], q: NDArray[
 
 
 def _single_legs(mech: Mechanism, ball_top: bool, q: list[float], R: list[float],
-                 rates: list[list[float]], tol2: float) -> list[dict[str, Any]]:
+                 rates: list[list[float]], tol2: float) -> list[tuple[Any, ...]]:
     """The layout core of one pose for each leg, on Python floats.
 
     ``q`` (3), ``R`` (9, row-major) and ``rates`` (``q_dot``, ``omega``, ... as in the
-    cores) as plain floats; returns per leg the named components (see the cores).
+    cores) as plain floats; returns per leg the tuple of components (see the cores and
+    ``_FIELDS``).
     """
     core = _core_ball_top if ball_top else _core_ball_bottom
-    return [core(leg, q, R, rates, tol2, math.sqrt, _bad_float) for leg in mech._leg_floats]
+    return [core(leg, leg[4], q, R, rates, tol2, math.sqrt, _bad_float)
+            for leg in mech._leg_floats]
 
 
-def _pack_single(legs: list[dict[str, Any]], ball_top: bool, shape: tuple[int, ...],
+_VEC_AT = tuple(_AT[name] for name in _VEC_NAMES)
+_SCA_AT = tuple(_AT[name] for name in ('sin_e', 'sin_g', 'cos_g') + _SCA_NAMES)
+
+
+def _pack_single(legs: list[tuple[Any, ...]], ball_top: bool, shape: tuple[int, ...],
                  n_levels: int) -> PlatformIK:
     """:class:`PlatformIK` of one pose from :func:`_single_legs`."""
-    vec_names = _VEC_NAMES[:7 + n_levels]
-    sca_names = ('sin_e', 'sin_g', 'cos_g') + _SCA_NAMES[:n_levels]
+    vec_at = _VEC_AT[:7 + n_levels]
+    sca_at = _SCA_AT[:3 + n_levels]
     # One numpy call for all vectors and one for all scalars; the outputs are views.
     flat: list[float] = []
-    for key in vec_names:
+    for i in vec_at:
         for res in legs:
-            flat += res[key]
-    vec = np.array(flat).reshape((len(vec_names),) + shape + (3, 3))
-    flat = [res[key] for key in sca_names for res in legs]
-    sca = np.array(flat).reshape((len(sca_names),) + shape + (3,))
+            flat += res[i]
+    vec = np.array(flat).reshape((len(vec_at),) + shape + (3, 3))
+    flat = [res[i] for i in sca_at for res in legs]
+    sca = np.array(flat).reshape((len(sca_at),) + shape + (3,))
     elevation = np.arcsin(sca[0])
     gamma = elevation.copy() if ball_top else np.arctan2(sca[1], sca[2])
     return PlatformIK(
         p_abs=vec[0], top=vec[1], b=vec[2], r=vec[3], x_leg=vec[4], y_leg=vec[5], z_leg=vec[6],
         gamma=gamma, elevation=elevation,
-        reachable=np.array([res['ok'] for res in legs], dtype=bool).reshape(shape + (3,)),
+        reachable=np.array([res[0] for res in legs], dtype=bool).reshape(shape + (3,)),
         b_dot=vec[7] if n_levels >= 1 else None,
         gamma_dot=sca[3] if n_levels >= 1 else None,
         b_ddot=vec[8] if n_levels >= 2 else None,
@@ -500,13 +506,6 @@ def _batched(mech: Mechanism, ball_top: bool, shape: tuple[int, ...], q: NDArray
     inputs = [np.broadcast_to(q, shape + (3,)).reshape(n_total, 3),
               np.broadcast_to(R, shape + (3, 3)).reshape(n_total, 9)]
     inputs += [np.broadcast_to(a, shape + (3,)).reshape(n_total, 3) for a in rates]
-    k_rows = 12 + 3 * len(rates)
-    chunk = max(1, min(_CHUNK, n_total))
-    rows = np.empty((k_rows, chunk))      # per-sample inputs of one chunk, one row each
-    table = mech._leg_table                                          # (3 legs, 7)
-    leg: tuple[Any, ...] = tuple(table[:, k:k + 1] for k in range(7))
-    if not mech._has_height:
-        leg = leg[:4] + (None,) + leg[5:]
     # ball_top: x_leg is the same for every sample; it is returned as a read-only broadcast.
     vec_names = ['p', 'top', 'b', 'r'] + ([] if ball_top else ['x']) + ['y', 'z']
     vec_names += ['bd', 'bdd', 'bddd'][:n_levels]
@@ -519,28 +518,11 @@ def _batched(mech: Mechanism, ball_top: bool, shape: tuple[int, ...], q: NDArray
     base = 9 * len(vec_names)
     outs = {key: block[base + 3 * i:base + 3 * i + 3] for i, key in enumerate(sca_names)}
     reachable = np.empty((3, n_total), dtype=bool)
-    core = _core_ball_top if ball_top else _core_ball_bottom
-    for i0 in range(0, n_total, chunk):
-        i1 = min(i0 + chunk, n_total)
-        c = rows[:, :i1 - i0]
-        row = 0
-        for a in inputs:                  # transpose inside the cache, chunk by chunk
-            c[row:row + a.shape[1]] = a[i0:i1].T
-            row += a.shape[1]
-        qc = (c[0], c[1], c[2])
-        Rc = tuple(c[3:12])
-        rc = [(c[12 + 3 * j], c[13 + 3 * j], c[14 + 3 * j]) for j in range(len(rates))]
-        res = core(leg, qc, Rc, rc, tol2, np.sqrt, _bad_array)
-        sin_e = np.arcsin(res['sin_e'])
-        res['elevation'] = sin_e
-        res['gamma'] = sin_e if ball_top else np.arctan2(res['sin_g'], res['cos_g'])
-        for key in vec_names:
-            dst = outv[key]
-            for k, comp in enumerate(res[key]):
-                dst[k, :, i0:i1] = comp
-        for key in sca_names:
-            outs[key][:, i0:i1] = res[key]
-        reachable[:, i0:i1] = res['ok']
+    if compiled.use(n_total):
+        _compiled_loop(mech, ball_top, inputs, n_levels, tol2, vec_names, sca_names, block,
+                       reachable)
+    else:
+        _numpy_loop(mech, ball_top, inputs, n_levels, tol2, outv, outs, reachable)
     v = {key: np.moveaxis(a.reshape((3, 3) + shape), (0, 1), (-1, -2))
          for key, a in outv.items()}
     s = {key: np.moveaxis(a.reshape((3,) + shape), 0, -1) for key, a in outs.items()}
@@ -553,3 +535,68 @@ def _batched(mech: Mechanism, ball_top: bool, shape: tuple[int, ...], q: NDArray
         b_dot=v.get('bd'), gamma_dot=s.get('gd'), b_ddot=v.get('bdd'),
         gamma_ddot=s.get('gdd'), b_dddot=v.get('bddd'), gamma_dddot=s.get('gddd'),
     )
+
+
+def _compiled_loop(mech: Mechanism, ball_top: bool, inputs: list[NDArray[np.float64]],
+                   n_levels: int, tol2: float, vec_names: list[str], sca_names: list[str],
+                   block: NDArray[np.float64], reachable: NDArray[np.bool_]) -> None:
+    """The cores compiled, sample by sample, into the same block (:mod:`.compiled`)."""
+    from ._ik_compiled import ik_loop
+
+    n_total = inputs[0].shape[0]
+    vec_rows = np.full(len(_VEC_NAMES), -1, dtype=np.int64)
+    for i, key in enumerate(vec_names):
+        vec_rows[_VEC_NAMES.index(key)] = 9 * i
+    base = 9 * len(vec_names)
+    sca_rows = np.full(5, -1, dtype=np.int64)
+    for i, key in enumerate(sca_names):
+        sca_rows[(*_SCA_NAMES, 'gamma', 'elevation').index(key)] = base + 3 * i
+    unused = np.zeros((1, 3))             # the rates of the levels not requested
+    arrays = [np.ascontiguousarray(a) for a in inputs]
+    arrays += [unused] * (8 - len(arrays))
+    cos_g = np.empty((3, n_total))
+    ik_loop(ball_top, mech._has_height, np.ascontiguousarray(mech._leg_table), *arrays,
+            n_levels, tol2, vec_rows, sca_rows, block, reachable, cos_g)
+    gamma, elevation = (block[sca_rows[k]:sca_rows[k] + 3] for k in (3, 4))
+    np.arcsin(elevation, out=elevation)
+    if ball_top:
+        gamma[...] = elevation
+    else:
+        np.arctan2(gamma, cos_g, out=gamma)
+
+
+def _numpy_loop(mech: Mechanism, ball_top: bool, inputs: list[NDArray[np.float64]],
+                n_levels: int, tol2: float, outv: dict[str, NDArray[np.float64]],
+                outs: dict[str, NDArray[np.float64]], reachable: NDArray[np.bool_]) -> None:
+    """The cores on (3 legs, n samples) arrays, chunk by chunk."""
+    n_total = inputs[0].shape[0]
+    n_rates = len(inputs) - 2
+    k_rows = 12 + 3 * n_rates
+    chunk = max(1, min(_CHUNK, n_total))
+    rows = np.empty((k_rows, chunk))      # per-sample inputs of one chunk, one row each
+    table = mech._leg_table                                          # (3 legs, 7)
+    leg: tuple[Any, ...] = tuple(table[:, k:k + 1] for k in range(7))
+    if not mech._has_height:
+        leg = leg[:4] + (None,) + leg[5:]
+    core = _core_ball_top if ball_top else _core_ball_bottom
+    for i0 in range(0, n_total, chunk):
+        i1 = min(i0 + chunk, n_total)
+        c = rows[:, :i1 - i0]
+        row = 0
+        for a in inputs:                  # transpose inside the cache, chunk by chunk
+            c[row:row + a.shape[1]] = a[i0:i1].T
+            row += a.shape[1]
+        qc = (c[0], c[1], c[2])
+        Rc = tuple(c[3:12])
+        rc = [(c[12 + 3 * j], c[13 + 3 * j], c[14 + 3 * j]) for j in range(n_rates)]
+        res = core(leg, leg[4], qc, Rc, rc, tol2, np.sqrt, _bad_array)
+        sin_e = np.arcsin(res[_AT['sin_e']])
+        angles = {'elevation': sin_e,
+                  'gamma': sin_e if ball_top else np.arctan2(res[_AT['sin_g']],
+                                                             res[_AT['cos_g']])}
+        for key, dst in outv.items():
+            for k, comp in enumerate(res[_AT[key]]):
+                dst[k, :, i0:i1] = comp
+        for key, dst in outs.items():
+            dst[:, i0:i1] = angles[key] if key in angles else res[_AT[key]]
+        reachable[:, i0:i1] = res[0]

@@ -1,0 +1,88 @@
+"""Compiled execution of the batched paths (numba), optional and verified against numpy.
+
+The layout cores of :mod:`agvpm_kinematics.ik` and the leg-force core of
+:mod:`agvpm_dynamics.platform` are written once, on scalar components, and run three ways:
+on Python floats (one sample), on numpy arrays (a batch, chunk by chunk) and, for large
+batches, compiled by `numba <https://numba.pydata.org>`_ in a loop over samples. The
+compiled form is the *same code*: :func:`compile_functions` compiles the functions of a
+module as they are, with their calls to each other resolved to the compiled versions, so no
+second copy of the physics exists to drift from the first. What it gains: a batch runs the
+arithmetic once per sample instead of once per numpy call with a temporary array per
+operation (about 2-3x less time on the platform IK and inverse dynamics of 100,000
+samples). Results agree with the numpy path to a few ulp (``atan2``/``asin`` come from
+another math library; the other operations are IEEE and in the same order, and numba
+does not contract them into fused multiply-adds without ``fastmath``, which is not used:
+it would break the NaN marking of unreachable legs).
+
+Why numba and not a C extension: it compiles the existing Python components unchanged
+(one source of truth, readable next to the paper), it is a well-kept, widely used package
+with wheels for this interpreter, and the numpy path stays the reference the tests compare
+it with.
+
+When: batches of at least :data:`MIN_BATCH` samples, when numba can be imported and the
+environment variable ``AGVPM_JIT`` is not ``0``. Numba is imported only then, so a node
+that runs one sample at a time never loads it. The first call in a fresh checkout compiles
+(a few seconds per function); the machine code is cached next to the sources
+(``__pycache__``) and loaded in later processes. ``AGVPM_JIT=0`` forces the numpy path
+everywhere (for comparison, or where compiling is not wanted).
+"""
+
+from __future__ import annotations
+
+import os
+import types
+from collections.abc import Iterable
+from typing import Any
+
+__all__ = ['MIN_BATCH', 'available', 'use', 'compile_functions', 'OPTIONS']
+
+#: Smallest batch run compiled; smaller ones take the numpy path (no import, no compile).
+MIN_BATCH = 2048
+
+#: numba options of every compiled function: cached machine code, numpy's float error
+#: model (1 / 0 -> inf, sqrt(-1) -> NaN, as the numpy path does), no fastmath.
+OPTIONS: dict[str, Any] = {'cache': True, 'error_model': 'numpy', 'nogil': True}
+
+_available: bool | None = None
+
+
+def available() -> bool:
+    """Whether the compiled paths may be used: numba importable and ``AGVPM_JIT`` != 0."""
+    global _available
+    if os.environ.get('AGVPM_JIT', '1').strip() == '0':
+        return False
+    if _available is None:
+        try:
+            import numba  # noqa: F401
+        except ImportError:
+            _available = False
+        else:
+            _available = True
+    return _available
+
+
+def use(n_samples: int) -> bool:
+    """Whether a batch of ``n_samples`` takes the compiled path."""
+    return n_samples >= MIN_BATCH and available()
+
+
+def compile_functions(module: types.ModuleType, names: Iterable[str], **options: Any
+                      ) -> dict[str, Any]:
+    """Compile the named functions of ``module`` as they are (numba ``njit``).
+
+    Each is compiled from its own code object with a copy of the module's globals in which
+    the other named functions are replaced by their compiled versions, so that compiled code
+    calls compiled code; the module itself is not changed. Returns name -> dispatcher.
+    """
+    from numba import njit
+
+    namespace = dict(vars(module))
+    out: dict[str, Any] = {}
+    for name in names:
+        fn = getattr(module, name)
+        clone = types.FunctionType(fn.__code__, namespace, fn.__name__, fn.__defaults__,
+                                   fn.__closure__)
+        clone.__qualname__ = fn.__qualname__
+        clone.__module__ = fn.__module__
+        namespace[name] = out[name] = njit(**{**OPTIONS, **options})(clone)
+    return out
