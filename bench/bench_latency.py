@@ -142,7 +142,9 @@ def profile_controller(n: int, rate: float = 1000.0) -> dict[str, float]:
     try:
         node = ctl.Controller()
         msgs = trajectory_to_commands(bench_trajectory(rate), 0)
-        base = time.time_ns()
+        # In the past: fed faster than real time, stamps from now on would soon lead the
+        # clock by more than max_stamp_lead and every command be refused.
+        base = time.time_ns() - round((500 + 2 * n) * 1e9 / rate)
 
         def feed(count: int, offset: int) -> None:
             for k in range(offset, offset + count):
