@@ -99,6 +99,7 @@ def profile_controller(n: int, rate: float = 1000.0) -> dict[str, float]:
     """Time the controller's command callback in-process; microseconds per command."""
     import rclpy
     import rclpy.publisher
+    from rclpy.serialization import serialize_message
 
     from agvpm_bringup import conversions, safety
     from agvpm_bringup.config import default_params_file
@@ -124,7 +125,7 @@ def profile_controller(n: int, rate: float = 1000.0) -> dict[str, float]:
 
     stages: list[tuple[Any, str, str]] = [
         (ctl.Controller, '_on_command', 'callback, total'),
-        (conversions, 'command_arrays', '  message to arrays'),
+        (conversions, 'command_wire', '  message to arrays'),
         (safety.Supervisor, 'command', '  supervisor (decisions and chain)'),
         (chain.ChainStepper, 'step', '    library chain step'),
         (safety, 'assess', '    assess'),
@@ -132,9 +133,9 @@ def profile_controller(n: int, rate: float = 1000.0) -> dict[str, float]:
         (safety.ChainOutputs, 'all_finite', '    all_finite'),
         (safety.SetpointLimiter, 'problem', '    limiter check'),
         (ctl.Controller, '_output', '  outputs (messages and publishing)'),
-        (conversions, 'setpoint_messages', '    3 setpoint messages'),
-        (conversions, 'torque_messages', '    3 torque messages'),
-        (conversions, 'leg_load_messages', '    3 leg-load messages'),
+        (conversions, 'setpoint_wire', '    3 setpoints serialized'),
+        (conversions, 'torque_wire', '    3 torques serialized'),
+        (conversions, 'leg_load_wire', '    3 leg loads serialized'),
         (ctl.Controller, '_publish_status', '    status message and publish'),
         (rclpy.publisher.Publisher, 'publish', '    publish calls (10)'),
     ]
@@ -146,20 +147,27 @@ def profile_controller(n: int, rate: float = 1000.0) -> dict[str, float]:
         # clock by more than max_stamp_lead and every command be refused.
         base = time.time_ns() - round((500 + 2 * n) * 1e9 / rate)
 
-        def feed(count: int, offset: int) -> None:
-            for k in range(offset, offset + count):
-                m = msgs[k % len(msgs)]
-                m.header.stamp.sec, m.header.stamp.nanosec = divmod(
-                    base + round(k * 1e9 / rate), 1_000_000_000)
-                node.on_command(m)
+        def serialized(k: int) -> bytes:
+            m = msgs[k % len(msgs)]
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(
+                base + round(k * 1e9 / rate), 1_000_000_000)
+            return serialize_message(m)
 
-        feed(500, 0)  # warm-up
+        def feed(data: list[bytes]) -> None:
+            for d in data:   # as the raw subscription hands them over
+                node.on_command(d)
+
+        # serialized before the timing
+        warm, run, run_wrapped = ([serialized(k) for k in range(a, b)]
+                                  for a, b in ((0, 500), (500, 500 + n), (500 + n, 500 + 2 * n)))
+
+        feed(warm)
         c0, t0 = time.process_time(), time.perf_counter()
-        feed(n, 500)
+        feed(run)
         wall, cpu = (time.perf_counter() - t0) / n, (time.process_time() - c0) / n
         for owner, name, label in stages:
             timed(owner, name, label)
-        feed(n, 500 + n)
+        feed(run_wrapped)
         node.destroy_node()
     finally:
         rclpy.try_shutdown()

@@ -395,6 +395,9 @@ def _bad(kind: str, msg, previous, cfg):  # type: ignore[no-untyped-def]
     elif kind == 'stamp_backwards':
         from agvpm_bringup.conversions import ns_to_stamp
         m.header.stamp = ns_to_stamp(stamp_ns(previous.header.stamp) - 50_000_000)
+    elif kind == 'malformed':   # bytes that are not a whole PlatformCommand (raw publish)
+        from rclpy.serialization import serialize_message
+        return serialize_message(m)[:-9]
     return m
 
 
@@ -404,7 +407,8 @@ KINDS = {  # kind -> (expected code, expected state)
     'friction_limit': ('friction_limit', 2), 'agv_speed_limit': ('agv_speed_limit', 2),
     'agv_acceleration_limit': ('agv_acceleration_limit', 2),
     'stamp_repeated': ('stamp_not_increasing', 2),
-    'stamp_backwards': ('stamp_not_increasing', 2), 'timeout': ('command_timeout', 3)}
+    'stamp_backwards': ('stamp_not_increasing', 2), 'malformed': ('malformed', 2),
+    'timeout': ('command_timeout', 3)}
 SPEED = 0.5  # m/s, top speed of each move, where the bad command comes
 K_BAD = 81  # the last good command (80) is the one at the top speed (zero acceleration)
 

@@ -25,12 +25,13 @@ def ros() -> Iterator[None]:
 
 
 def test_driver_watchdog_waits_for_a_punctual_tick(ros: None) -> None:
+    from rclpy.serialization import serialize_message
+
     from agvpm_agv.nodes.agv_driver import AgvDriver
     from agvpm_msgs.msg import AgvSetpoint
 
     driver = AgvDriver()
-    sp = AgvSetpoint()
-    sp.agv = 1
+    sp = serialize_message(AgvSetpoint(agv=1))   # the driver subscribes raw
 
     def starve(seconds: float) -> None:
         """As if the process had not run (and no setpoint had come) for ``seconds``."""

@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 from std_msgs.msg import Header
 
 from agvpm_bringup.governor import PlatformMotion
+from agvpm_agv.nodes.wire import Packer, Unpacker
 from agvpm_kinematics.rotation import matrix_to_quat, quat_to_matrix
 from agvpm_msgs.msg import AgvSetpoint, AgvTorque, LegLoad, PlatformCommand
 
@@ -86,11 +87,36 @@ def command_motion(msg: PlatformCommand, quat_unit: FloatArray,
 
     ``arrays``: the command's :func:`command_arrays`, if already made.
     """
-    stamp_ns, q, _, v = command_arrays(msg) if arrays is None else arrays
+    return arrays_motion(command_arrays(msg) if arrays is None else arrays, quat_unit,
+                         bool(msg.has_jerk))
+
+
+def arrays_motion(arrays: tuple[int, FloatArray, FloatArray, FloatArray],
+                  quat_unit: FloatArray, has_jerk: bool) -> PlatformMotion:
+    """:func:`command_motion` from a command's :func:`command_arrays` and ``has_jerk``."""
+    stamp_ns, q, _, v = arrays
     return PlatformMotion(
         t=stamp_ns * 1e-9, q=q, R=quat_to_matrix(quat_unit), v=v[0], w=v[1], a=v[2],
-        alpha=v[3], jerk=v[4] if msg.has_jerk else None,
-        angular_jerk=v[5] if msg.has_jerk else None)
+        alpha=v[3], jerk=v[4] if has_jerk else None,
+        angular_jerk=v[5] if has_jerk else None)
+
+
+_COMMAND = Unpacker(PlatformCommand)
+
+
+def command_wire(data: bytes) -> tuple[tuple[int, FloatArray, FloatArray, FloatArray], bool,
+                                      tuple[int, int]] | None:
+    """A serialized ``PlatformCommand`` (raw subscription) as its :func:`command_arrays`,
+    ``has_jerk`` and its stamp (sec, nanosec); None when the bytes are not one (see
+    :class:`agvpm_agv.nodes.wire.Unpacker`)."""
+    v = _COMMAND.unpack(data)
+    if v is None:
+        return None
+    sec, nsec = v[0], v[1]
+    # fields: stamp (2), pose (3 + 4), twist (6), accel (6), has_jerk, jerk (3), angular (3)
+    vectors = np.array(v[9:21] + v[22:28], dtype=np.float64).reshape(6, 3)
+    return ((sec * 1_000_000_000 + nsec, np.array(v[2:5], dtype=np.float64),
+             np.array(v[5:9], dtype=np.float64), vectors), bool(v[21]), (sec, nsec))
 
 
 def motion_command(m: PlatformMotion, stamp_ns: int) -> PlatformCommand:
@@ -118,73 +144,49 @@ def pose_stamped(stamp: Time, q: FloatArray, R: FloatArray) -> PoseStamped:
     return msg
 
 
-def setpoint_messages(stamp: Time, mode: int, b: FloatArray, b_dot: FloatArray,
-                      b_ddot: FloatArray, steer_angle: FloatArray, steer_rate: FloatArray,
-                      steer_acceleration: FloatArray, drive_rate: FloatArray,
-                      drive_acceleration: FloatArray,
-                      out: list[AgvSetpoint] | None = None) -> list[AgvSetpoint]:
-    """Three ``AgvSetpoint`` from per-AGV arrays (b*: (3, 3) world; the rest (3,)).
+_WORLD = {'header.frame_id': 'world'}
+_SETPOINT = Packer(AgvSetpoint, _WORLD)
+_TORQUE = Packer(AgvTorque, _WORLD)
+_LEG_LOAD = Packer(LegLoad, _WORLD)
 
-    ``out``: three messages to fill in place instead of new ones (a publisher copies a
-    message when it publishes it, so a node may reuse its messages; this halves the cost).
-    """
-    msgs = out if out is not None else [AgvSetpoint() for _ in range(3)]
+
+def setpoint_wire(stamp: tuple[int, int], mode: int, b: FloatArray, b_dot: FloatArray,
+                  b_ddot: FloatArray, steer_angle: FloatArray, steer_rate: FloatArray,
+                  steer_acceleration: FloatArray, drive_rate: FloatArray,
+                  drive_acceleration: FloatArray) -> list[bytes]:
+    """Three serialized ``AgvSetpoint`` (frame ``world``) from per-AGV arrays (b*: (3, 3)
+    world; the rest (3,)); ``stamp`` as (sec, nanosec). See :mod:`agvpm_agv.nodes.wire`."""
+    pack = _SETPOINT.pack
+    sec, nsec = stamp
     pos, vel, acc = b.tolist(), b_dot.tolist(), b_ddot.tolist()
     angle, rate, steer_acc = steer_angle.tolist(), steer_rate.tolist(), \
         steer_acceleration.tolist()
     drive, drive_acc = drive_rate.tolist(), drive_acceleration.tolist()
-    for i, msg in enumerate(msgs):
-        msg.header.stamp = stamp
-        msg.header.frame_id = 'world'
-        msg.agv = i + 1
-        msg.mode = mode
-        p, v, a = msg.position, msg.velocity, msg.acceleration
-        p.x, p.y, p.z = pos[i]
-        v.x, v.y, v.z = vel[i]
-        a.x, a.y, a.z = acc[i]
-        msg.steer_angle = angle[i]
-        msg.steer_rate = rate[i]
-        msg.steer_acceleration = steer_acc[i]
-        msg.drive_rate = drive[i]
-        msg.drive_acceleration = drive_acc[i]
-    return msgs
+    return [pack((sec, nsec, i + 1, mode, *pos[i], *vel[i], *acc[i], angle[i], rate[i],
+                  steer_acc[i], drive[i], drive_acc[i])) for i in range(3)]
 
 
-def torque_messages(stamp: Time, drive_torque: FloatArray, steer_torque: FloatArray,
-                    out: list[AgvTorque] | None = None) -> list[AgvTorque]:
-    """Three ``AgvTorque`` from per-AGV arrays (3,) [N m] (``out``: see
-    :func:`setpoint_messages`)."""
-    msgs = out if out is not None else [AgvTorque() for _ in range(3)]
+def torque_wire(stamp: tuple[int, int], drive_torque: FloatArray,
+                steer_torque: FloatArray) -> list[bytes]:
+    """Three serialized ``AgvTorque`` from per-AGV arrays (3,) [N m] (see
+    :func:`setpoint_wire`)."""
+    pack = _TORQUE.pack
+    sec, nsec = stamp
     drive, steer = drive_torque.tolist(), steer_torque.tolist()
-    for i, msg in enumerate(msgs):
-        msg.header.stamp = stamp
-        msg.header.frame_id = 'world'
-        msg.agv = i + 1
-        msg.drive_torque = drive[i]
-        msg.steer_torque = steer[i]
-    return msgs
+    return [pack((sec, nsec, i + 1, drive[i], steer[i])) for i in range(3)]
 
 
-def leg_load_messages(stamp: Time, force: FloatArray, moment: FloatArray,
-                      normal_force: FloatArray, mu: FloatArray, leg_angle: FloatArray,
-                      elevation: FloatArray, out: list[LegLoad] | None = None) -> list[LegLoad]:
-    """Three ``LegLoad`` from per-AGV arrays (force, moment (3, 3) world; the rest (3,))
-    (``out``: see :func:`setpoint_messages`)."""
-    msgs = out if out is not None else [LegLoad() for _ in range(3)]
+def leg_load_wire(stamp: tuple[int, int], force: FloatArray, moment: FloatArray,
+                  normal_force: FloatArray, mu: FloatArray, leg_angle: FloatArray,
+                  elevation: FloatArray) -> list[bytes]:
+    """Three serialized ``LegLoad`` from per-AGV arrays (force, moment (3, 3) world; the
+    rest (3,)) (see :func:`setpoint_wire`)."""
+    pack = _LEG_LOAD.pack
+    sec, nsec = stamp
     f, m, n = force.tolist(), moment.tolist(), normal_force.tolist()
     mu_, angle, elev = mu.tolist(), leg_angle.tolist(), elevation.tolist()
-    for i, msg in enumerate(msgs):
-        msg.header.stamp = stamp
-        msg.header.frame_id = 'world'
-        msg.agv = i + 1
-        fv, mv = msg.force, msg.moment
-        fv.x, fv.y, fv.z = f[i]
-        mv.x, mv.y, mv.z = m[i]
-        msg.normal_force = n[i]
-        msg.friction_required = mu_[i]
-        msg.leg_angle = angle[i]
-        msg.leg_elevation = elev[i]
-    return msgs
+    return [pack((sec, nsec, i + 1, *f[i], *m[i], n[i], mu_[i], angle[i], elev[i]))
+            for i in range(3)]
 
 
 def _header(stamp: Time) -> Header:

@@ -717,6 +717,12 @@ class Supervisor:
         self._set(State.REJECTED, code, reason)
         return _STATUS
 
+    def malformed(self, reason: str) -> Outcome:
+        """A command message that could not be read: counted and refused (soft stop); it
+        does not count as a command for the command timeout."""
+        self.received += 1
+        return self._refuse('malformed', reason)
+
     def internal_error(self, exc: BaseException) -> Outcome:
         """An unexpected error while handling an input: refuse (soft stop)."""
         return self._refuse('internal_error', repr(exc))

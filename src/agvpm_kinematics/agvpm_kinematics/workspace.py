@@ -121,6 +121,8 @@ def workspace_check(mech: Mechanism, ik: PlatformIK,
         limits = WorkspaceLimits()
     if np.shape(ik.b)[-2:] != (mech.leg_length.shape[0], 3):
         raise ValueError(f'ik.b has shape {np.shape(ik.b)}, expected (..., 3, 3)')
+    if np.shape(ik.b) == (3, 3):
+        return _single(ik, limits)
     unreachable = ~np.asarray(ik.reachable)
     margin = np.asarray(ik.elevation) - limits.min_leg_angle
     b = np.asarray(ik.b)
@@ -136,3 +138,23 @@ def workspace_check(mech: Mechanism, ik: PlatformIK,
                           leg_angle_margin=margin, agv_distance=distance,
                           agv_distance_low=distance_low, agv_distance_margin=distance_margin,
                           ok=ok)
+
+
+def _single(ik: PlatformIK, limits: WorkspaceLimits) -> WorkspaceCheck:
+    """One pose, on Python floats (the controller's case; the same comparisons as the
+    batched code, without the per-call cost of numpy on 3-element arrays)."""
+    unreachable = [not r for r in np.asarray(ik.reachable).tolist()]
+    margin = [e - limits.min_leg_angle for e in np.asarray(ik.elevation).tolist()]
+    b = np.asarray(ik.b).tolist()
+    delta = [(b[i][0] - b[j][0], b[i][1] - b[j][1]) for i, j in AGV_PAIRS]
+    distance = [math.sqrt(dx * dx + dy * dy) for dx, dy in delta]
+    distance_margin = [d - limits.min_agv_distance for d in distance]
+    angle_low = [u or not m >= 0.0 for u, m in zip(unreachable, margin, strict=True)]
+    distance_low = [unreachable[i] or unreachable[j] or not m >= 0.0
+                    for (i, j), m in zip(AGV_PAIRS, distance_margin, strict=True)]
+    flags = np.array(unreachable + angle_low + distance_low + [not any(angle_low + distance_low)])
+    values = np.array(margin + distance + distance_margin)
+    return WorkspaceCheck(unreachable=flags[0:3], leg_angle_low=flags[3:6],
+                          leg_angle_margin=values[0:3], agv_distance=values[3:6],
+                          agv_distance_low=flags[6:9], agv_distance_margin=values[6:9],
+                          ok=flags[9, ...])

@@ -10,6 +10,7 @@ from agvpm_kinematics import (
     WorkspaceLimits,
     paper_maneuver_1,
     platform_ik,
+    rotvec_to_matrix,
     workspace_check,
 )
 
@@ -55,3 +56,24 @@ def test_limits_validation():
         WorkspaceLimits(min_agv_distance=-1.0)
     with pytest.raises(ValueError):
         WorkspaceLimits(min_leg_angle=2.0)
+
+
+def test_single_pose_equals_the_batch(mech):
+    """The float path of one pose gives the batched path's values and flags exactly."""
+    rng = np.random.default_rng(4)
+    n = 400
+    q = np.c_[rng.uniform(-0.3, 0.3, (n, 2)), rng.uniform(-0.02, 0.3, n)]
+    R = rotvec_to_matrix(rng.uniform(-0.7, 0.7, (n, 3)))
+    q[:3] = np.nan
+    batch_ik = platform_ik(mech, q, R)
+    limits = WorkspaceLimits(min_agv_distance=0.25)
+    batch = workspace_check(mech, batch_ik, limits)
+    assert not batch.ok.all() and batch.ok.any() and batch.unreachable.any()
+    assert batch.agv_distance_low.any() and batch.leg_angle_low.any()
+    for i in range(n):
+        one = workspace_check(mech, platform_ik(mech, q[i], R[i]), limits)
+        for name in ('unreachable', 'leg_angle_low', 'leg_angle_margin', 'agv_distance',
+                     'agv_distance_low', 'agv_distance_margin', 'ok'):
+            a, b = getattr(one, name), getattr(batch, name)[i]
+            assert a.shape == b.shape and a.dtype == b.dtype, name
+            np.testing.assert_array_equal(a, b, err_msg=f'{name} at {i}')

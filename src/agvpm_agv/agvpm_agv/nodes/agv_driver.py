@@ -13,9 +13,10 @@ the tick after a late one (a tick ``LATE_FRACTION`` of the timeout after the pre
 finds a process that was not running, with the setpoints of meanwhile perhaps still queued
 behind it).
 
-The callbacks only keep the newest setpoint and leg load; the control loop
-(``control_rate_hz``) commands the hardware from them, with position feedback, and steps it.
-At 1 kHz setpoints this keeps a driver's work per message to a few microseconds.
+The callbacks only keep the newest setpoint and leg load, read from the serialized message
+(``raw`` subscriptions, :mod:`agvpm_agv.nodes.wire`: no rclpy message is made); the control
+loop (``control_rate_hz``) commands the hardware from them, with position feedback, and
+steps it. At 1 kHz setpoints this keeps a driver's work per message to a few microseconds.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import math
 import sys
 import time
 from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -35,8 +37,28 @@ from sensor_msgs.msg import JointState
 
 from agvpm_agv.nodes.common import declare_dataclass, run_node
 from agvpm_agv.params import AgvLimits, AgvParams
+from agvpm_agv.nodes.wire import Unpacker
 from agvpm_agv.sim import AgvHardware, SimulatedAgv
 from agvpm_msgs.msg import AgvSetpoint, LegLoad
+
+
+class Setpoint(NamedTuple):
+    """What the driver uses of an ``AgvSetpoint`` (world frame, SI units, see the message)."""
+
+    agv: int
+    x: float
+    y: float
+    steer_angle: float
+    steer_rate: float
+    steer_acceleration: float
+    drive_rate: float
+    drive_acceleration: float
+
+
+_SETPOINT = Unpacker(AgvSetpoint, ['agv', 'position.x', 'position.y', 'steer_angle',
+                                   'steer_rate', 'steer_acceleration', 'drive_rate',
+                                   'drive_acceleration'])
+_LEG_FORCE = Unpacker(LegLoad, ['agv', 'force.x', 'force.y', 'force.z'])
 
 
 def _make_sim(params: AgvParams, limits: AgvLimits, xy: tuple[float, float],
@@ -90,7 +112,7 @@ class AgvDriver(Node):
             raise ValueError('control_rate_hz, odom_rate_hz and setpoint_timeout must be > 0')
 
         self.hw: AgvHardware | None = None  # created at the first setpoint (homing)
-        self.last_setpoint: AgvSetpoint | None = None
+        self.last_setpoint: Setpoint | None = None
         self.leg_force: tuple[float, float, float] | None = None  # newest, not yet applied
         self.last_setpoint_time = -math.inf
         self.setpoints = 0
@@ -102,8 +124,8 @@ class AgvDriver(Node):
         self.prefix = f'agv{self.agv}'
 
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-        self.create_subscription(AgvSetpoint, 'setpoint', self.on_setpoint, qos)
-        self.create_subscription(LegLoad, 'leg_load', self.on_leg_load, qos)
+        self.create_subscription(AgvSetpoint, 'setpoint', self.on_setpoint, qos, raw=True)
+        self.create_subscription(LegLoad, 'leg_load', self.on_leg_load, qos, raw=True)
         self.odom_pub = self.create_publisher(Odometry, 'odom', qos)
         self.joint_pub = self.create_publisher(JointState, 'joint_states', qos)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
@@ -115,18 +137,17 @@ class AgvDriver(Node):
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def on_setpoint(self, msg: AgvSetpoint) -> None:
-        values = (msg.position.x, msg.position.y, msg.steer_angle, msg.steer_rate,
-                  msg.drive_rate)
-        if msg.agv != self.agv or not all(math.isfinite(v) for v in values):
+    def on_setpoint(self, data: bytes) -> None:
+        """A serialized ``AgvSetpoint`` (raw subscription)."""
+        values = _SETPOINT.unpack(data)
+        msg = None if values is None else Setpoint(*values)
+        if msg is None or msg.agv != self.agv or not all(map(math.isfinite, msg[1:])):
             self.get_logger().warn(f'{self.prefix}: ignoring an invalid setpoint', once=True)
             return
         if self.hw is None:
             self.hw = HARDWARE[self.hardware_name](
-                self.params, self.limits, (msg.position.x, msg.position.y), msg.steer_angle,
-                self.timeout)
-            self.get_logger().info(
-                f'{self.prefix}: homed at ({msg.position.x:.4f}, {msg.position.y:.4f}) m')
+                self.params, self.limits, (msg.x, msg.y), msg.steer_angle, self.timeout)
+            self.get_logger().info(f'{self.prefix}: homed at ({msg.x:.4f}, {msg.y:.4f}) m')
         self.last_setpoint = msg
         self.last_setpoint_time = self._now()
         self.setpoints += 1
@@ -135,7 +156,7 @@ class AgvDriver(Node):
             self.timed_out = False
             self.on_diagnostics()  # report the change now, not at the next 1 Hz tick
 
-    def _command(self, msg: AgvSetpoint) -> None:
+    def _command(self, msg: Setpoint) -> None:
         """Setpoint plus position feedback on the setpoint's b_i.
 
         Along the wheel heading the error feeds the drive rate (gain ``position_gain``);
@@ -146,8 +167,8 @@ class AgvDriver(Node):
         """
         assert self.hw is not None
         state = self.hw.read_state()
-        err_x = msg.position.x - float(state.x)
-        err_y = msg.position.y - float(state.y)
+        err_x = msg.x - float(state.x)
+        err_y = msg.y - float(state.y)
         c, s = math.cos(msg.steer_angle), math.sin(msg.steer_angle)
         along = err_x * c + err_y * s
         cross = -err_x * s + err_y * c
@@ -162,10 +183,11 @@ class AgvDriver(Node):
                         steer_acceleration=msg.steer_acceleration,
                         drive_acceleration=msg.drive_acceleration)
 
-    def on_leg_load(self, msg: LegLoad) -> None:
-        force = (msg.force.x, msg.force.y, msg.force.z)
-        if msg.agv == self.agv and all(map(math.isfinite, force)):
-            self.leg_force = force  # applied on the next control tick
+    def on_leg_load(self, data: bytes) -> None:
+        """A serialized ``LegLoad`` (raw subscription)."""
+        values = _LEG_FORCE.unpack(data)
+        if values is not None and values[0] == self.agv and all(map(math.isfinite, values[1:])):
+            self.leg_force = values[1:]  # applied on the next control tick
 
     def on_control(self) -> None:
         if self.hw is None:

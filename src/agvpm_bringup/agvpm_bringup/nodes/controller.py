@@ -104,10 +104,6 @@ class Controller(Node):
         self.diagnostics_code: str | None = None
         # the last /platform/status: wall time, state, code, commands rejected and received
         self.status_published: tuple[float, int, str, int, int] | None = None
-        # messages reused from one command to the next (publishing copies them)
-        self.setpoint_msgs = [AgvSetpoint() for _ in range(3)]
-        self.torque_msgs = [AgvTorque() for _ in range(3)]
-        self.load_msgs = [LegLoad() for _ in range(3)]
 
         # Reliable keep-last 5000 (5 s at 1 kHz, the most Fast DDS keeps without an XML
         # profile) for what a reliable reader must not lose: a reader (the recorder) starved
@@ -127,8 +123,9 @@ class Controller(Node):
         self.status_pub = self.create_publisher(MotionBaseStatus, '/platform/status', qos)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.marker_pub = self.create_publisher(MarkerArray, '/platform/markers', 10)
+        # raw: read without rclpy making a message (agvpm_agv.nodes.wire)
         self.create_subscription(PlatformCommand, '/platform/command', self.on_command,
-                                 command_qos)
+                                 command_qos, raw=True)
         self.create_subscription(PoseStamped, '/platform/pose', self.on_pose, command_qos)
         for i in (1, 2, 3):
             self.create_subscription(Odometry, f'/agv{i}/odom',
@@ -144,8 +141,9 @@ class Controller(Node):
             f'layout {self.config.chain.mechanism.layout}; waiting for /platform/command')
 
     # -- inputs ---------------------------------------------------------------------------
-    def on_command(self, msg: PlatformCommand) -> None:
-        self._guarded(self._on_command, msg)
+    def on_command(self, data: bytes) -> None:
+        """A serialized ``PlatformCommand`` (raw subscription)."""
+        self._guarded(self._on_command, data)
 
     def on_pose(self, msg: PoseStamped) -> None:
         self._guarded(self._on_pose, msg)
@@ -167,13 +165,18 @@ class Controller(Node):
                 self.get_logger().error('internal error while reporting an internal error\n'
                                         + traceback.format_exc())
 
-    def _on_command(self, msg: PlatformCommand) -> None:
-        arrays = conv.command_arrays(msg)
+    def _on_command(self, data: bytes) -> None:
+        parsed = conv.command_wire(data)
+        if parsed is None:
+            self._output(self.sup.malformed(f'a /platform/command message of {len(data)} B '
+                                            'could not be read'), None)
+            return
+        arrays, has_jerk, stamp = parsed
         stamp_ns, q, quat, vectors = arrays
         outcome = self.sup.command(stamp_ns, q, quat, vectors,
-                                   lambda unit: conv.command_motion(msg, unit, arrays),
+                                   lambda unit: conv.arrays_motion(arrays, unit, has_jerk),
                                    time.monotonic(), self.get_clock().now().nanoseconds)
-        self._output(outcome, msg.header.stamp)
+        self._output(outcome, stamp)
 
     def _on_pose(self, msg: PoseStamped) -> None:
         stamp_ns = conv.stamp_to_ns(msg.header.stamp)
@@ -181,7 +184,7 @@ class Controller(Node):
         outcome = self.sup.command(stamp_ns, q, quat, np.zeros((1, 3)),
                                    lambda unit: self.pose_filter.update(stamp_ns * 1e-9, q, unit),
                                    time.monotonic(), self.get_clock().now().nanoseconds)
-        self._output(outcome, msg.header.stamp)
+        self._output(outcome, (msg.header.stamp.sec, msg.header.stamp.nanosec))
 
     def _on_tick(self) -> None:
         now = time.monotonic()
@@ -190,7 +193,7 @@ class Controller(Node):
         self._output(self.sup.tick(now), None)
         last = self.status_published
         if last is not None and last[4] != self.sup.received and self._status_due():
-            self._publish_status(None)  # the counters of the commands since the last one
+            self._publish_status()  # the counters of the commands since the last one
         if self.diagnostics_code != self.sup.code and now - self.last_diagnostics >= 0.1:
             self.on_diagnostics()
 
@@ -212,18 +215,18 @@ class Controller(Node):
 
     def on_stop(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         self._guarded(self.sup.stop)
-        self._guarded(self._publish_status, None)
+        self._guarded(self._publish_status)
         resp.success, resp.message = True, 'soft stop'
         return resp
 
     def on_resume(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         self._guarded(self.sup.resume)
-        self._guarded(self._publish_status, None)
+        self._guarded(self._publish_status)
         resp.success, resp.message = True, 'resumed: blending into the next commands'
         return resp
 
     # -- outputs --------------------------------------------------------------------------
-    def _output(self, outcome: Outcome, command_stamp: object) -> None:
+    def _output(self, outcome: Outcome, command_stamp: tuple[int, int] | None) -> None:
         """Log, then publish what the supervisor decided."""
         logger = self.get_logger()
         for level, text in self.sup.log:
@@ -236,24 +239,25 @@ class Controller(Node):
                 logger.info(text)
         self.sup.log.clear()
         out = outcome.sample
-        stamp = (command_stamp if outcome.from_command and command_stamp is not None
-                 else conv.ns_to_stamp(outcome.stamp_ns))
+        # (sec, nanosec): the command's own, or one made on the tick in its time base
+        sec_nsec = (command_stamp if outcome.from_command and command_stamp is not None
+                    else divmod(int(outcome.stamp_ns), 1_000_000_000))
         if out is not None:
-            setpoints = conv.setpoint_messages(stamp, int(outcome.mode), out.b, out.b_dot,
-                                               out.b_ddot, out.steer_angle, out.steer_rate,
-                                               out.steer_acceleration, out.drive_rate,
-                                               out.drive_acceleration, self.setpoint_msgs)
-            torques = conv.torque_messages(stamp, out.drive_torque, out.steer_torque,
-                                           self.torque_msgs)
-            loads = conv.leg_load_messages(stamp, out.force, out.moment, out.normal_force,
-                                           out.mu, out.leg_angle, out.elevation, self.load_msgs)
+            # serialized here (agvpm_agv.nodes.wire): a fifth of the cost of rclpy's messages
+            setpoints = conv.setpoint_wire(sec_nsec, int(outcome.mode), out.b, out.b_dot,
+                                           out.b_ddot, out.steer_angle, out.steer_rate,
+                                           out.steer_acceleration, out.drive_rate,
+                                           out.drive_acceleration)
+            torques = conv.torque_wire(sec_nsec, out.drive_torque, out.steer_torque)
+            loads = conv.leg_load_wire(sec_nsec, out.force, out.moment, out.normal_force,
+                                       out.mu, out.leg_angle, out.elevation)
             for i in range(3):
                 self.torque_pubs[i].publish(torques[i])
                 self.load_pubs[i].publish(loads[i])
             for i in range(3):
                 self.setpoint_pubs[i].publish(setpoints[i])
         if outcome.status and self._status_due():
-            self._publish_status(stamp)
+            self._publish_status()
 
     def _status_due(self) -> bool:
         """Whether the status after this input is published: every refusal and every change
@@ -263,7 +267,7 @@ class Controller(Node):
                 or (int(sup.state), sup.code, sup.rejected) != last[1:4]
                 or time.monotonic() - last[0] >= 1.0 / self.status_rate)
 
-    def _publish_status(self, _stamp: object) -> None:
+    def _publish_status(self) -> None:
         sup = self.sup
         msg = MotionBaseStatus()
         msg.header.stamp = self.get_clock().now().to_msg()

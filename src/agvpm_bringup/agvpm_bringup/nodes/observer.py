@@ -21,6 +21,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from agvpm_agv.nodes.common import run_node
+from agvpm_agv.nodes.wire import Unpacker
 from agvpm_bringup import conversions as conv
 from agvpm_bringup.nodes.params import declare_suite_parameters, parameter
 from agvpm_kinematics import forward_kinematics
@@ -31,6 +32,13 @@ from agvpm_msgs.msg import PlatformCommand, TrackingError
 
 #: commands kept for the comparison (2 s at 1 kHz): at least this many, at most twice
 KEEP_COMMANDS = 2000
+
+#: what the observer reads of a command: its stamp and pose (position, quaternion x y z w)
+_COMMAND = Unpacker(PlatformCommand, ['header.stamp.sec', 'header.stamp.nanosec',
+                                      'pose.position.x', 'pose.position.y', 'pose.position.z',
+                                      'pose.orientation.x', 'pose.orientation.y',
+                                      'pose.orientation.z', 'pose.orientation.w'])
+Pose = tuple[float, float, float, float, float, float, float]  # position, quaternion
 
 
 class Observer(Node):
@@ -48,7 +56,7 @@ class Observer(Node):
         self.odom: list[tuple[int, np.ndarray, np.ndarray] | None] = [None, None, None]
         # the newest commands and their stamps (ns), oldest first; trimmed to the newest
         # KEEP_COMMANDS whenever twice that many have come (bisect needs a list)
-        self.commands: list[tuple[int, PlatformCommand]] = []
+        self.commands: list[tuple[int, Pose]] = []
         self.stamps: list[int] = []
         self.q_guess: np.ndarray | None = None
         self.R_guess: np.ndarray | None = None
@@ -56,7 +64,8 @@ class Observer(Node):
         for i in range(3):
             self.create_subscription(Odometry, f'/agv{i + 1}/odom',
                                      lambda msg, k=i: self.on_odom(k, msg), qos)
-        self.create_subscription(PlatformCommand, '/platform/command', self.on_command, qos)
+        self.create_subscription(PlatformCommand, '/platform/command', self.on_command, qos,
+                                 raw=True)
         self.realized_pub = self.create_publisher(PoseStamped, '/platform/realized', qos)
         self.error_pub = self.create_publisher(TrackingError, '/platform/tracking_error', qos)
         self.create_timer(1.0 / self.rate, self.on_timer)
@@ -65,21 +74,25 @@ class Observer(Node):
         self.odom[k] = (conv.stamp_to_ns(msg.header.stamp), conv.vec(msg.pose.pose.position),
                         conv.vec(msg.twist.twist.linear))
 
-    def on_command(self, msg: PlatformCommand) -> None:
-        # kept as it came: converted only where the 50 Hz comparison needs it (at 1 kHz
-        # commands this callback is most of the observer's work)
-        stamp_ns = conv.stamp_to_ns(msg.header.stamp)
+    def on_command(self, data: bytes) -> None:
+        """A serialized command (raw subscription): its stamp and pose are kept, converted
+        to arrays only where the 50 Hz comparison needs them (at 1 kHz commands this
+        callback is most of the observer's work)."""
+        values = _COMMAND.unpack(data)
+        if values is None:
+            return
+        stamp_ns = values[0] * 1_000_000_000 + values[1]
         if self.stamps and stamp_ns <= self.stamps[-1]:
             return
-        self.commands.append((stamp_ns, msg))
+        self.commands.append((stamp_ns, values[2:]))
         self.stamps.append(stamp_ns)
         if len(self.stamps) >= 2 * KEEP_COMMANDS:
             del self.commands[:-KEEP_COMMANDS], self.stamps[:-KEEP_COMMANDS]
 
     @staticmethod
-    def _pose(msg: PlatformCommand) -> tuple[np.ndarray, np.ndarray] | None:
+    def _pose(pose: Pose) -> tuple[np.ndarray, np.ndarray] | None:
         """A command's pose (q, R), None when it is not a valid one."""
-        _, q, quat, _ = conv.command_arrays(msg)
+        q, quat = np.array(pose[:3]), np.array(pose[3:])
         if not (np.isfinite(q).all() and np.isfinite(quat).all()) or np.linalg.norm(quat) < 0.5:
             return None
         return q, quat_to_matrix(normalize_quat(quat))
