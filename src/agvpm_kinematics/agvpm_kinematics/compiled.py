@@ -8,19 +8,22 @@ compiled form is the *same code*: :func:`compile_functions` compiles the functio
 module as they are, with their calls to each other resolved to the compiled versions, so no
 second copy of the physics exists to drift from the first. What it gains: a batch runs the
 arithmetic once per sample instead of once per numpy call with a temporary array per
-operation (about 2-3x less time on the platform IK and inverse dynamics of 100,000
-samples). Results agree with the numpy path to a few ulp (``atan2``/``asin`` come from
-another math library; the other operations are IEEE and in the same order, and numba
-does not contract them into fused multiply-adds without ``fastmath``, which is not used:
-it would break the NaN marking of unreachable legs).
+operation. Measured on 100,000 samples (``bench/bench_chain.py``): the platform inverse
+dynamics in about half the time, the jerk-level platform IK in about three quarters (the
+compiled loop is scalar code; for the shorter lower-level IK numpy's vectorised loops are
+faster, so those stay on numpy, see ``ik._COMPILED_LEVELS``). Results are identical to the
+numpy path bit for bit: the operations are IEEE and in the same order (numba contracts
+nothing into fused multiply-adds without ``fastmath``, which is not used: it would also
+break the NaN marking of unreachable legs), and the angles (``asin``/``atan2``) are taken by
+numpy afterwards.
 
 Why numba and not a C extension: it compiles the existing Python components unchanged
 (one source of truth, readable next to the paper), it is a well-kept, widely used package
 with wheels for this interpreter, and the numpy path stays the reference the tests compare
 it with.
 
-When: batches of at least :data:`MIN_BATCH` samples, when numba can be imported and the
-environment variable ``AGVPM_JIT`` is not ``0``. Numba is imported only then, so a node
+When: batches of at least :data:`MIN_BATCH` samples (platform IK: at the jerk level), when
+numba can be imported and the environment variable ``AGVPM_JIT`` is not ``0``. Numba is imported only then, so a node
 that runs one sample at a time never loads it. The first call in a fresh checkout compiles
 (a few seconds per function); the machine code is cached next to the sources
 (``__pycache__``) and loaded in later processes. ``AGVPM_JIT=0`` forces the numpy path

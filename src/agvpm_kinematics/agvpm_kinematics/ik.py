@@ -87,8 +87,8 @@ Implementation
 --------------
 The arithmetic is written once, on components, so that the same code runs on numpy arrays
 (batches, processed in cache-sized chunks with legs by samples ``(3, n)``), on Python floats
-(a single pose, where numpy's per-call overhead would dominate) and, for batches of at least
-``compiled.MIN_BATCH`` samples, compiled by numba in a loop over samples (see
+(a single pose, where numpy's per-call overhead would dominate) and, for jerk-level batches
+of at least ``compiled.MIN_BATCH`` samples, compiled by numba in a loop over samples (see
 :mod:`agvpm_kinematics.compiled`; ``AGVPM_JIT=0`` turns it off). All paths perform the same
 IEEE operations in the same order and take ``atan2``/``asin`` from numpy, so their results
 are identical bit for bit (the tests hold them to that).
@@ -116,6 +116,13 @@ SINGULAR_TOL = 1e-6
 # Samples per chunk in the batched path: keeps the working set of the ~100 temporaries
 # (3 x 4096 doubles each) inside the L2 cache.
 _CHUNK = 4096
+
+# Rate levels whose batches run compiled (agvpm_kinematics.compiled). The compiled loop
+# always computes up to the jerk (the cores' levels depend on the length of their rates,
+# which numba fixes per call site) and runs scalar code: it is faster than numpy's
+# vectorised temporaries for the long jerk-level expressions (~25 % less time for 100,000
+# samples), slower for the shorter lower levels.
+_COMPILED_LEVELS = (3,)
 
 _NAN = math.nan
 _VEC_NAMES = ('p', 'top', 'b', 'r', 'x', 'y', 'z', 'bd', 'bdd', 'bddd')
@@ -518,7 +525,7 @@ def _batched(mech: Mechanism, ball_top: bool, shape: tuple[int, ...], q: NDArray
     base = 9 * len(vec_names)
     outs = {key: block[base + 3 * i:base + 3 * i + 3] for i, key in enumerate(sca_names)}
     reachable = np.empty((3, n_total), dtype=bool)
-    if compiled.use(n_total):
+    if n_levels in _COMPILED_LEVELS and compiled.use(n_total):
         _compiled_loop(mech, ball_top, inputs, n_levels, tol2, vec_names, sca_names, block,
                        reachable)
     else:

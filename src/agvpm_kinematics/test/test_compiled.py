@@ -38,8 +38,10 @@ def poses(rng: np.random.Generator, n: int):
 
 
 def both(monkeypatch, fn):
-    """fn() on the compiled path and on the numpy path."""
+    """fn() on the compiled path (also at the levels that normally run on numpy) and on
+    the numpy path."""
     monkeypatch.setattr(compiled, 'MIN_BATCH', 2)
+    monkeypatch.setattr(ik, '_COMPILED_LEVELS', (0, 1, 2, 3))
     monkeypatch.delenv('AGVPM_JIT', raising=False)
     assert compiled.use(2)
     fast = fn()
@@ -84,12 +86,15 @@ def test_which_batches_are_compiled(mech, monkeypatch):
     monkeypatch.delenv('AGVPM_JIT', raising=False)
     n = compiled.MIN_BATCH
     q = np.tile([0.0, 0.0, 0.15], (n, 1))
-    platform_ik(mech, q[:-1], np.eye(3))
+    jerk = [np.zeros(3)] * 6
+    platform_ik(mech, q[:-1], np.eye(3), *jerk)
     assert not calls
-    platform_ik(mech, q, np.eye(3))
+    platform_ik(mech, q, np.eye(3), *jerk[:4])     # acceleration level: numpy
+    assert not calls
+    platform_ik(mech, q, np.eye(3), *jerk)
     assert calls == [1]
     monkeypatch.setenv('AGVPM_JIT', '0')
-    platform_ik(mech, q, np.eye(3))
+    platform_ik(mech, q, np.eye(3), *jerk)
     assert calls == [1]
 
 
@@ -105,8 +110,9 @@ import numpy as np
 from agvpm_kinematics import Mechanism, compiled, platform_ik
 mech = Mechanism.default('ball_bottom')
 q = np.tile([0.0, 0.0, 0.15], ({n}, 1))
-ik = platform_ik(mech, q, np.eye(3), np.zeros(3), np.zeros(3))
-assert ik.reachable.all() and np.isfinite(ik.b_dot).all()
+z = np.zeros(3)
+ik = platform_ik(mech, q, np.eye(3), z, z, z, z, z, z)
+assert ik.reachable.all() and np.isfinite(ik.b_dddot).all()
 loaded = 'numba' in sys.modules   # before available(), which imports it
 print(compiled.available(), loaded)
 '''
