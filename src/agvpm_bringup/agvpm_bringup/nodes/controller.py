@@ -28,7 +28,10 @@ from where the AGVs stand: the pose measured from their odometry positions and j
 headings (see :mod:`agvpm_bringup.safety`), and blends into the first command from there.
 
 The node is thin: messages to arrays, one call of :class:`agvpm_bringup.safety.Supervisor`
-(which holds every decision and the library chain), arrays to messages.
+(which holds every decision and the library chain), arrays to messages. The per-command
+topics skip rclpy's message objects: ``/platform/command`` is read raw and the setpoints,
+torques and leg loads are published as bytes (:mod:`agvpm_agv.nodes.wire`); bytes that are
+not a whole command are refused as ``malformed``.
 """
 
 from __future__ import annotations
