@@ -215,6 +215,36 @@ def test_split_by_size_loses_nothing_across_files(procs: Procs,
     assert xs == [float(i) for i in range(count)]
 
 
+def test_signals_during_the_stop_never_cut_the_bag(procs: Procs,
+                                                  tmp_path: pathlib.Path) -> None:
+    """A publisher that goes on (one a launcher does not stop) keeps the final drain busy; a
+    second signal gives up waiting at once, and a hail of further ones, landing while the
+    last chunk and metadata are written, cuts nothing: the bag is whole."""
+    bag = tmp_path / 'hail'
+    rec = _start_recorder(procs, tmp_path, '-o', str(bag), '/platform/command')
+    t, values, *_ = SAMPLES['/platform/command']
+    procs.python('agvpm_bringup.tools.pub', '/platform/command', t, json.dumps(values),
+                 '--rate', '200', '--wait-subscribers', '30', stdout=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and 'recording /platform/command' not in _log(tmp_path):
+        time.sleep(0.05)
+    time.sleep(1.5)                      # a chunk or two of messages
+    rec.send_signal(signal.SIGINT)
+    time.sleep(0.3)                      # in the final drain: the publisher goes on
+    sent = time.monotonic()
+    while rec.poll() is None and time.monotonic() - sent < 5.0:
+        rec.send_signal(signal.SIGTERM)
+        time.sleep(0.002)
+    assert rec.wait(timeout=10) == 0, _log(tmp_path)
+    assert time.monotonic() - sent < 2.0, 'the second signal did not end the wait'
+    assert (bag / 'metadata.yaml').exists(), _log(tmp_path)
+    assert 'Traceback' not in _log(tmp_path), _log(tmp_path)
+    with AnyReader([bag], default_typestore=typestore()) as reader:
+        (conn,) = reader.connections
+        assert conn.msgcount > 100
+        assert sum(1 for _ in reader.messages()) == conn.msgcount
+
+
 def test_sigterm_also_finishes_the_bag(procs: Procs, tmp_path: pathlib.Path) -> None:
     bag = tmp_path / 'term'
     rec = _start_recorder(procs, tmp_path, '-o', str(bag), '/platform/command')

@@ -38,6 +38,7 @@ import struct
 import sys
 import threading
 import time
+from collections.abc import Callable
 from types import FrameType
 from typing import Any
 
@@ -76,12 +77,16 @@ TICK_EVERY = 512  # messages written between chunk-age checks within one pass
 WRITE_SLICE = 0.02  # s, longest writing between two takes while a backlog is written
 # Messages taken but not yet written, at most: ~20 s of the suite at 1 kHz, ~100 MB.
 MAX_BACKLOG = 250_000
-FINISH_TIMEOUT = 10.0  # s, longest time spent writing the queued messages after a stop
+# s, longest time spent writing the queued messages after a stop: below the launcher's 10 s
+# between SIGINT and SIGTERM, so that closing the bag starts before a SIGTERM comes (a
+# publisher that goes on, one the launcher does not stop, keeps the final drain busy)
+FINISH_TIMEOUT = 6.0
 FINISH_IDLE_NS = 50_000_000  # a stop's final drain ends after this long without a message...
 # ... or, within REPAIR_WINDOW [s] of a stall (the process did not run for STALL_GAP [s]), this
 # long: what a reliable publisher sent while the recorder did not run comes again only after
 # its next heartbeat (Fast DDS: every 3 s) once the publisher has gone quiet.
 REPAIR_IDLE_NS = 3_500_000_000
+GIVE_UP_SLICE = 0.1  # s, longest wait or write of the final drain between two checks
 REPAIR_WINDOW = 10.0
 STALL_GAP = 0.25
 
@@ -272,22 +277,29 @@ class Recorder:
             self._take_all(time.time_ns())
         return self._write(budget)
 
-    def finish(self, timeout: float = FINISH_TIMEOUT) -> int:
+    def finish(self, timeout: float = FINISH_TIMEOUT,
+               give_up: Callable[[], bool] = lambda: False) -> int:
         """Write the backlog and what is still queued (the last messages before a stop),
         waiting for more while it keeps coming (and, shortly after a stall, for the
-        publishers' repairs), at most ``timeout`` [s]; returns how many were written."""
+        publishers' repairs), at most ``timeout`` [s] and until ``give_up()`` (checked at
+        least every GIVE_UP_SLICE s); returns how many were written."""
         start = time.monotonic()
         deadline = start + timeout
         stalled = self.stall_watch is not None and \
             start - self.stall_watch.last_stall < REPAIR_WINDOW
-        idle_ns = REPAIR_IDLE_NS if stalled else FINISH_IDLE_NS
+        idle = (REPAIR_IDLE_NS if stalled else FINISH_IDLE_NS) * 1e-9
         total = 0
-        while time.monotonic() < deadline:
-            n = self.drain(idle_ns, max(0.0, deadline - time.monotonic()))
-            self.writer.tick()
-            total += n
-            if not n:
+        last = start   # when something was last written
+        while not give_up():
+            now = time.monotonic()
+            if now >= deadline or now - last >= idle:
                 break
+            n = self.drain(int(min(idle - (now - last), GIVE_UP_SLICE) * 1e9),
+                           min(GIVE_UP_SLICE, deadline - now))
+            self.writer.tick()
+            if n:
+                total += n
+                last = time.monotonic()
         if self.backlog:
             self.node.get_logger().error(
                 f'stopped with {len(self.backlog)} messages not written (no time left)')
@@ -369,12 +381,14 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     # SIGINT/SIGTERM only set a flag: the loop then stops at a message boundary and finishes
-    # the file, instead of a KeyboardInterrupt landing in the middle of a write.
-    stop = {'signal': 0}
+    # the file, instead of a KeyboardInterrupt landing in the middle of a write. A second one
+    # gives up waiting for the last messages (within GIVE_UP_SLICE); none interrupts writing
+    # or closing the file (SIGKILL ends the process, leaving what `agvpm bag recover` reads).
+    stop = {'signal': 0, 'give_up': False}
 
     def on_signal(signum: int, _frame: FrameType | None) -> None:
         if stop['signal']:
-            raise KeyboardInterrupt  # second signal: give up waiting
+            stop['give_up'] = True  # a second signal: stop waiting for the last messages
         stop['signal'] = signum
 
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
@@ -397,7 +411,7 @@ def main(argv: list[str] | None = None) -> int:
                 # shared by many (the subscriptions' histories hold them meanwhile).
                 time.sleep(max(0.0, started + PASS_PERIOD - time.monotonic()))
             writer.tick()
-        recorder.finish()
+        recorder.finish(give_up=lambda: stop['give_up'])
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (OSError, BagError) as exc:
@@ -409,6 +423,10 @@ def main(argv: list[str] | None = None) -> int:
         except (OSError, BagError) as exc:
             print(f'agvpm record: could not finish {output}: {exc}', file=sys.stderr)
             status = 1
+        # the bag is whole: a later signal has nothing left to stop (and must not turn a
+        # finished recording into a killed process at interpreter exit)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         recorder.stall_watch.stop()
         node.destroy_node()
         rclpy.try_shutdown()
