@@ -74,3 +74,4 @@
     position_gain: 4.0            # agv_driver: along-track position feedback [1/s]
     cross_track_gain: 2.0         # agv_driver: Stanley cross-track steering gain [1/s]
     observer_rate_hz: 50.0        # observer: /platform/realized [Hz]
+    observer_max_odometry_spread_s: 0.2  # observer: no realised pose from odometries further apart [s]
