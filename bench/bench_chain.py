@@ -3,7 +3,8 @@
 Batched: ``solve_trajectory`` on 100,000 samples of paper maneuver 1 (platform IK at position,
 velocity, acceleration and jerk level, platform inverse dynamics, AGV IK, AGV inverse
 dynamics, flags), and each stage alone. Streaming: ``ChainStepper.step`` one sample at a time
-(the controller's path), median and 99th percentile, and each stage alone.
+(the controller's path), on Python floats and compiled (``compiled=True``), interleaved sample
+by sample, median and 99th percentile, and each stage of the float path alone.
 
 Targets: >= 1e6 samples/s batched, < 100 us per single sample.
 
@@ -92,23 +93,38 @@ def main() -> None:
     k = np.linspace(0, n - 1, args.steps).astype(int)
     dt_k = traj.t[k]
     heading = first_motion_heading(config.agv, ik.b_dot)
-    stepper = ChainStepper(config, initial_heading=heading)
     samples = [(traj.q[i], traj.R[i], traj.q_dot[i], traj.omega[i], traj.q_ddot[i],
                 traj.omega_dot[i], traj.q_dddot[i], traj.omega_ddot[i]) for i in k]
-    times = []
-    start_cpu = time.thread_time()
-    for j, s in enumerate(samples):
+    steppers = {'float': ChainStepper(config, initial_heading=heading)}
+    try:
         start = time.perf_counter()
-        stepper.step(dt_k[j], *s)
-        times.append(time.perf_counter() - start)
-    step_cpu = (time.thread_time() - start_cpu) / len(samples)
-    times = times[10:]
-    median = statistics.median(times)
-    p99 = float(np.percentile(times, 99))
-    print(f'single sample, ChainStepper.step ({len(times)} calls):')
-    print(f'  full chain          median {median * 1e6:7.1f} us  p99 {p99 * 1e6:7.1f} us'
-          f'  (target < 100 us: {"met" if median < 100e-6 else "NOT met"})'
-          f'  cpu {step_cpu * 1e6:7.1f} us/call')
+        steppers['compiled'] = ChainStepper(config, initial_heading=heading, compiled=True)
+        print(f'ChainStepper(compiled=True) made in {time.perf_counter() - start:.2f} s '
+              '(numba import, compile or cache load)')
+    except ValueError as exc:
+        print(f'no compiled stepper: {exc}')
+    # interleaved in blocks of 100 samples, so that both see the same state of the machine
+    # (sample by sample each would evict the other's code from the caches)
+    times: dict[str, list[float]] = {name: [] for name in steppers}
+    cpu = dict.fromkeys(steppers, 0.0)
+    for j0 in range(0, len(samples), 100):
+        for name, stepper in steppers.items():
+            for j in range(j0, min(j0 + 100, len(samples))):
+                start_cpu = time.thread_time()
+                start = time.perf_counter()
+                stepper.step(dt_k[j], *samples[j])
+                times[name].append(time.perf_counter() - start)
+                cpu[name] += time.thread_time() - start_cpu
+    print(f'single sample, ChainStepper.step ({len(samples) - 10} calls each, interleaved in '
+          'blocks of 100):')
+    for name, ts in times.items():
+        ts = ts[10:]
+        median = statistics.median(ts)
+        p99 = float(np.percentile(ts, 99))
+        print(f'  {name:9s} median {median * 1e6:7.1f} us  p99 {p99 * 1e6:7.1f} us'
+              f'  (target < 100 us: {"met" if median < 100e-6 else "NOT met"})'
+              f'  cpu {cpu[name] / len(samples) * 1e6:7.1f} us/call')
+    print('  float stages alone:')
 
     one = samples[len(samples) // 2]
     ik1 = platform_ik(mech, *one[:6], one[6], one[7])
@@ -131,7 +147,7 @@ def main() -> None:
             start = time.perf_counter()
             fn()
             ts.append(time.perf_counter() - start)
-        print(f'  {name:26s}median {statistics.median(ts) * 1e6:7.1f} us')
+        print(f'    {name:26s}median {statistics.median(ts) * 1e6:7.1f} us')
     print(f'load average after: {_load()}; cpu: thread CPU time (best run, mean per call), '
           'which waiting for a busy CPU does not inflate')
 

@@ -64,6 +64,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -160,6 +161,20 @@ def _coefficients(params: AgvParams) -> tuple[float, float, float, float]:
     return coefficients
 
 
+def _drive_torque_one(ux: float, uy: float, drive_acc: float, a: Sequence[float],
+                      f: Sequence[float], c_acc: float, c_mass: float, r: float) -> float:
+    """The drive torque of one AGV (closed form of eq 38) from ``(ux, uy) = (cos, sin)`` of
+    its steer angle, on floats and compiled: NaN where the acceleration ``a`` or the leg
+    force ``f`` (3 components) is not finite in z (their marking of an unreachable leg)."""
+    u_a = ux * a[0] + uy * a[1]
+    if not math.isfinite(a[2]):
+        u_a = math.nan
+    u_f = ux * f[0] + uy * f[1]
+    if not math.isfinite(f[2]):
+        u_f = math.nan
+    return c_acc * drive_acc + c_mass * u_a - r * u_f
+
+
 def _torques_floats(angle: FloatArray, drive_acc: FloatArray, steer_acc: FloatArray,
                     a: FloatArray, f: FloatArray, c_acc: float, c_mass: float, r: float,
                     c_steer: float) -> AgvTorques:
@@ -170,16 +185,9 @@ def _torques_floats(angle: FloatArray, drive_acc: FloatArray, steer_acc: FloatAr
     sin = np.sin(angle).ravel().tolist()
     acc = a.reshape(n, 3).tolist()
     force = f.reshape(n, 3).tolist()
-    out = []
-    for i, (dacc, ai, fi) in enumerate(zip(drive_acc.ravel().tolist(), acc, force,
-                                           strict=True)):
-        u_a = cos[i] * ai[0] + sin[i] * ai[1]
-        if not math.isfinite(ai[2]):
-            u_a = math.nan
-        u_f = cos[i] * fi[0] + sin[i] * fi[1]
-        if not math.isfinite(fi[2]):
-            u_f = math.nan
-        out.append(c_acc * dacc + c_mass * u_a - r * u_f)
+    out = [_drive_torque_one(ux, uy, dacc, ai, fi, c_acc, c_mass, r)
+           for ux, uy, dacc, ai, fi in zip(cos, sin, drive_acc.ravel().tolist(), acc, force,
+                                           strict=True)]
     out += [c_steer * x for x in steer_acc.ravel().tolist()]
     tau = np.array(out).reshape((2,) + shape)
     return AgvTorques(drive_torque=tau[0], steer_torque=tau[1])

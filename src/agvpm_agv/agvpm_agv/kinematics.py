@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -518,6 +519,62 @@ def _motion(values: list[float], flags: list[bool], shape: tuple[int, ...]) -> A
                      drive_rate=f[3], drive_acceleration=f[4], held=b[0], reversed=b[1])
 
 
+def _rint_float(x: float) -> float:
+    return float(round(x))   # round half to even, as np.rint
+
+
+def _steer_one(vx: float, vy: float, ax: float, ay: float, jx: float, jy: float,
+               has_jerk: bool, has_dt: bool, dt: float, raw: float, filled: float, b: float,
+               prev_rate: float, period: float, lo2: float, hi2: float, hold: float,
+               hypot: Callable[[float, float], float], rint: Callable[[float], float]
+               ) -> tuple[float, float, float, float, float, bool]:
+    """One AGV's steer angle, rate and acceleration (:func:`_chunk` on scalars).
+
+    ``raw``: ``atan2(vy, vx)`` (taken by the caller, numpy's); ``filled``, ``b``,
+    ``prev_rate``: the AGV's state; ``dt`` read only if ``has_dt``. Returns ``(angle, rate, acc,
+    filled, b, held)``. The same code runs on Python floats and compiled.
+    """
+    speed2 = vx * vx + vy * vy
+    if speed2 >= hi2:
+        moving = True
+    elif speed2 <= lo2:
+        moving = False
+    else:
+        moving = hypot(vx, vy) >= hold
+    if moving:
+        previous = filled
+        filled = raw
+        if previous != previous:  # NaN: no heading yet, take this motion's
+            previous = filled
+        jump = (previous - filled) / period
+        # a step rint(jump) of (+-) 0 leaves b as it is (b is never -0.0)
+        if not -0.5 < jump < 0.5 and math.isfinite(jump):
+            b = b + rint(jump)
+        cross = vx * ay - vy * ax
+        rate = cross / speed2
+        if has_jerk:
+            acc = ((vx * jy - vy * jx) / speed2
+                   - cross * ((vx * ax + vy * ay) * 2.0) / (speed2 * speed2))
+        elif has_dt and math.isfinite(prev_rate):
+            acc = (rate - prev_rate) / dt
+        else:
+            acc = 0.0
+    else:  # held: filled = previous = ref, a zero (or, unknown, a NaN) jump: no step
+        rate = acc = 0.0
+    return filled + b * period, rate, acc, filled, b, not moving
+
+
+def _drive_one(angle: float, ux: float, uy: float, vx: float, vy: float, ax: float,
+               ay: float, b: float, radius: float, reverse: bool
+               ) -> tuple[float, float, bool]:
+    """One AGV's drive rate, drive acceleration and reversal from its steer angle and
+    ``(ux, uy) = (cos, sin)(angle)`` (numpy's, taken by the caller). Floats and compiled."""
+    if math.isfinite(angle):
+        return (ux * vx + uy * vy) / radius, (ux * ax + uy * ay) / radius, \
+            reverse and b % 2.0 == 1.0
+    return 0.0, 0.0, False
+
+
 def _sample_floats(k: _Constants, v_arr: FloatArray, a_arr: FloatArray,
                    j_arr: FloatArray | None, dt: float | None,
                    state: _State) -> tuple[AgvMotion, _State]:
@@ -528,62 +585,32 @@ def _sample_floats(k: _Constants, v_arr: FloatArray, a_arr: FloatArray,
     """
     v = v_arr.tolist()
     a = a_arr.tolist()
-    jerk = None if j_arr is None else j_arr.tolist()
+    has_jerk = j_arr is not None
+    jerk = j_arr.tolist() if j_arr is not None else [(0.0, 0.0)] * len(v)
     period, lo2, hi2, hold = k.period, k.lo2, k.hi2, k.hold
-    isfinite = math.isfinite
+    has_dt, dt_f = dt is not None, 0.0 if dt is None else dt
     raw = np.arctan2(v_arr[:, 1], v_arr[:, 0]).tolist()
     angle, rate, acc, ref, branch, held = [], [], [], [], [], []
-    for i, (vi, ai, filled, b, prev_rate) in enumerate(
-            zip(v, a, state.ref, state.branch, state.prev_rate, strict=True)):
-        vx, vy = vi[0], vi[1]
-        speed2 = vx * vx + vy * vy
-        if speed2 >= hi2:
-            moving = True
-        elif speed2 <= lo2:
-            moving = False
-        else:
-            moving = bool(np.hypot(vx, vy) >= hold)
-        if moving:
-            previous = filled
-            filled = raw[i]
-            if previous != previous:  # NaN: no heading yet, take this motion's
-                previous = filled
-            jump = (previous - filled) / period
-            # a step rint(jump) of (+-) 0 leaves b as it is (b is never -0.0)
-            if not -0.5 < jump < 0.5 and isfinite(jump):
-                b = b + float(round(jump))
-            ax, ay = ai[0], ai[1]
-            cross = vx * ay - vy * ax
-            rate_i = cross / speed2
-            if jerk is not None:
-                jx, jy = jerk[i][0], jerk[i][1]
-                acc_i = ((vx * jy - vy * jx) / speed2
-                         - cross * ((vx * ax + vy * ay) * 2.0) / (speed2 * speed2))
-            elif dt is not None and isfinite(prev_rate):
-                acc_i = (rate_i - prev_rate) / dt
-            else:
-                acc_i = 0.0
-        else:  # held: filled = previous = ref, a zero (or, unknown, a NaN) jump: no step
-            rate_i = acc_i = 0.0
-        angle.append(filled + b * period)
-        rate.append(rate_i)
-        acc.append(acc_i)
-        ref.append(filled)
-        branch.append(b)
-        held.append(not moving)
+    for vi, ai, ji, raw_i, filled, b, prev_rate in zip(
+            v, a, jerk, raw, state.ref, state.branch, state.prev_rate, strict=True):
+        res = _steer_one(vi[0], vi[1], ai[0], ai[1], ji[0], ji[1], has_jerk, has_dt, dt_f, raw_i,
+                         filled, b, prev_rate, period, lo2, hi2, hold, np.hypot, _rint_float)
+        angle.append(res[0])
+        rate.append(res[1])
+        acc.append(res[2])
+        ref.append(res[3])
+        branch.append(res[4])
+        held.append(res[5])
     ang = np.array(angle)
     cos, sin = np.cos(ang).tolist(), np.sin(ang).tolist()
     drive, drive_acc, rev = [], [], []
     radius, reverse = k.radius, k.reverse
     for vi, ai, angle_i, ux, uy, b in zip(v, a, angle, cos, sin, branch, strict=True):
-        if isfinite(angle_i):
-            drive.append((ux * vi[0] + uy * vi[1]) / radius)
-            drive_acc.append((ux * ai[0] + uy * ai[1]) / radius)
-            rev.append(reverse and b % 2.0 == 1.0)
-        else:
-            drive.append(0.0)
-            drive_acc.append(0.0)
-            rev.append(False)
+        d, d_acc, r = _drive_one(angle_i, ux, uy, vi[0], vi[1], ai[0], ai[1], b, radius,
+                                 reverse)
+        drive.append(d)
+        drive_acc.append(d_acc)
+        rev.append(r)
     motion = _motion(angle + rate + acc + drive + drive_acc, held + rev, state.shape)
     return motion, _State(shape=state.shape, ref=ref, branch=branch, prev_rate=rate)
 

@@ -40,14 +40,21 @@ from agvpm_agv import (
 )
 from agvpm_agv.dynamics import _coefficients as _agv_coefficients
 from agvpm_agv.dynamics import _torques_floats as _agv_torques_floats
+from agvpm_agv.kinematics import _check_dt as _agv_check_dt
+from agvpm_agv.kinematics import _constants as _agv_constants
+from agvpm_agv.kinematics import _initial_state as _agv_initial_state
+from agvpm_agv.kinematics import _State as _AgvState
 from agvpm_dynamics.paramfile import check_keys, load_yaml, parameters, section
 from agvpm_dynamics.params import DynamicsLimits, PlatformParams
 from agvpm_dynamics.platform import LegForces, platform_inverse_dynamics
 from agvpm_dynamics.platform import _constants as _forces_constants
+from agvpm_dynamics.platform import _pack_forces
 from agvpm_dynamics.platform import _single as _forces_single
 from agvpm_kinematics import Mechanism, PlatformIK, platform_ik
+from agvpm_kinematics import compiled as _compiled
 from agvpm_kinematics.ik import _AT as _IK_FIELDS
 from agvpm_kinematics.ik import SINGULAR_TOL
+from agvpm_kinematics.ik import _pack_arrays as _ik_pack_arrays
 from agvpm_kinematics.ik import _pack_single as _ik_pack_single
 from agvpm_kinematics.ik import _single_legs as _ik_single_legs
 
@@ -463,12 +470,48 @@ class ChainStepper:
     initial_heading : array_like, shape (3,) or scalar, optional
         Current wheel headings (REP 103) [rad], e.g. read from the AGVs. Omitted: unknown
         until each AGV first moves.
+    compiled : bool
+        Run each step as three calls of compiled code (numba, ``_chain_compiled``) instead
+        of the component code on Python floats: the same components compiled, the same
+        results bit for bit (a NaN may differ in sign), about twice as fast: median
+        ~45-65 us per step against ~95-150 us (``bench/bench_chain.py``). Costs the
+        import of numba (~0.5 s) and, in a fresh or edited checkout, the first compile
+        (~10-30 s; cached in ``__pycache__`` afterwards), both in this constructor; so a
+        process that must answer at once after start-up either warms the cache beforehand
+        (``make setup`` does) or stays on the float path. ValueError if numba is not
+        available (see :func:`agvpm_kinematics.compiled.available`).
     """
 
-    def __init__(self, config: ChainConfig, initial_heading: ArrayLike | None = None) -> None:
+    def __init__(self, config: ChainConfig, initial_heading: ArrayLike | None = None,
+                 compiled: bool = False) -> None:
         self.config = config
         self._tracker = SteerTracker(config.agv, initial_heading)
         self._t_prev: float | None = None
+        self._kernels: Any = None
+        if compiled:
+            if not _compiled.available():
+                raise ValueError('compiled=True needs numba (and AGVPM_JIT != 0)')
+            from agvpm_dynamics import _chain_compiled
+            self._kernels = _chain_compiled
+            self._compiled_constants = _compiled_constants(config)
+            self._warm_up()
+
+    @property
+    def compiled(self) -> bool:
+        """Whether steps run compiled."""
+        return self._kernels is not None
+
+    def _warm_up(self) -> None:
+        """Compile (or load from the cache) every signature a step can use, on a copy of
+        the state: with and without jerk, with and without an interval."""
+        saved = self.state()
+        zero = np.zeros(3)
+        for jerk in (False, True):
+            self.reset()
+            extra = (zero, zero) if jerk else ()
+            self.step(0.0, [0.0, 0.0, 0.1], np.eye(3), zero, zero, zero, zero, *extra)
+            self.step(0.01, [0.0, 0.0, 0.1], np.eye(3), zero, zero, zero, zero, *extra)
+        self.restore(saved)
 
     def reset(self, initial_heading: ArrayLike | None = None) -> None:
         """Forget the steer history; optionally set the current wheel headings [rad]."""
@@ -563,6 +606,8 @@ class ChainStepper:
         if R_arr.shape != (3, 3):
             raise ValueError(f'R: expected shape (3, 3), got {R_arr.shape}')
         R_f = R_arr.ravel().tolist()
+        if self._kernels is not None:
+            return self._step_compiled(t, dt, _floats3('q', q), R_f, rates, jerk)
         # platform_ik and platform_inverse_dynamics of one sample, sharing their floats
         legs = _ik_single_legs(mech, ball_top, _floats3('q', q), R_f, rates, _IK_TOL2)
         ik = _ik_pack_single(legs, ball_top, (), 3 if jerk else 2)
@@ -580,3 +625,63 @@ class ChainStepper:
         return ChainResult(t=np.array(t), ik=ik, forces=forces, motion=motion,
                            torques=torques,
                            flags=_flags_single(config, ik, forces, motion, torques))
+
+    def _step_compiled(self, t: float, dt: float | None, q: list[float], R: list[float],
+                       rates: list[list[float]], jerk: bool) -> ChainResult:
+        """:meth:`step` in three compiled calls; numpy takes the angles in between, on
+        arrays laid out as on the float path (same numpy loops, same results)."""
+        kern = self._kernels
+        (ball_top, has_height, legs, l2, mass, gravity, inertia, max_mu, max_condition,
+         k, agv_c, lims) = self._compiled_constants
+        rates6 = tuple(tuple(v) for v in rates) + (() if jerk else (_ZERO3, _ZERO3))
+        vec, sca, reach, out, pflags = kern.platform_step(
+            ball_top, has_height, legs, tuple(q), tuple(R), rates6, _IK_TOL2, l2, mass,
+            gravity, inertia, max_mu, max_condition)
+        ik = _ik_pack_arrays(vec.reshape(10, 3, 3), sca.reshape(6, 3), reach, ball_top,
+                             3 if jerk else 2)
+        forces = _pack_forces(out, pflags, ball_top)
+        tracker = self._tracker
+        state = tracker._state
+        if state is None:
+            state = _agv_initial_state(tracker._initial, (3,))
+        _agv_check_dt(jerk, dt, 1, state.prev_rate)
+        b_dot = ik.b_dot
+        assert b_dot is not None
+        raw = np.arctan2(b_dot[:, 1], b_dot[:, 0])
+        mf, mb, ref, branch = kern.agv_steer(
+            vec, jerk, dt is not None, 0.0 if dt is None else dt, raw, tuple(state.ref),
+            tuple(state.branch), tuple(state.prev_rate), k.period, k.lo2, k.hi2, k.hold)
+        angle = mf[0]
+        tau, fl = kern.agv_finish(vec, out, pflags, reach, mf, mb, np.cos(angle),
+                                  np.sin(angle), branch, k.radius, k.reverse, *agv_c, *lims)
+        motion = AgvMotion(steer_angle=mf[0], steer_rate=mf[1], steer_acceleration=mf[2],
+                           drive_rate=mf[3], drive_acceleration=mf[4], held=mb[0],
+                           reversed=mb[1])
+        tracker._state = _AgvState(shape=(3,), ref=ref.tolist(), branch=branch.tolist(),
+                                   prev_rate=mf[1].tolist())
+        self._t_prev = t
+        flags = ChainFlags(unreachable=fl[0:3], ill_conditioned=forces.ill_conditioned,
+                           lift_off=fl[3:6], friction_exceeded=fl[6:9],
+                           speed_exceeded=fl[9:12], acceleration_exceeded=fl[12:15],
+                           steer_rate_exceeded=fl[15:18],
+                           steer_acceleration_exceeded=fl[18:21],
+                           drive_torque_exceeded=fl[21:24], steer_torque_exceeded=fl[24:27],
+                           ok=fl[27, ...])
+        return ChainResult(t=np.array(t), ik=ik, forces=forces, motion=motion,
+                           torques=AgvTorques(drive_torque=tau[0], steer_torque=tau[1]),
+                           flags=flags)
+
+
+def _compiled_constants(config: ChainConfig) -> tuple[Any, ...]:
+    """What the compiled step reads of the configuration, as plain values."""
+    mech = config.mechanism
+    l2, mass, gravity, inertia = _forces_constants(mech, config.platform)
+    legs = tuple(tuple(0.0 if v is None else float(v) for v in leg)
+                 for leg in mech._leg_floats)
+    lim = config.agv_limits
+    lims = (lim.max_speed * lim.max_speed, lim.max_acceleration / config.agv.wheel_radius,
+            lim.max_steer_rate, lim.max_steer_acceleration, lim.max_drive_torque,
+            lim.max_steer_torque)
+    return (mech.layout == 'ball_top', bool(mech._has_height), legs, l2, mass, gravity,
+            inertia, float(config.limits.max_mu), float(config.limits.max_condition),
+            _agv_constants(config.agv), _agv_coefficients(config.agv), lims)

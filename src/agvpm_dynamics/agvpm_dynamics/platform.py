@@ -415,6 +415,20 @@ def _leg_inputs(ball_top: bool, p_abs: list[Vec], r: list[Vec]) -> list[Vec]:
     return p_abs if ball_top else [_sub(p_abs[i], r[i]) for i in range(3)]
 
 
+def _leg_outputs(f: Vec, r: Vec, x: Vec, sqrt: Callable[[Any], Any]
+                 ) -> tuple[Vec, Any, Any, Any, Any]:
+    """Of one leg with force ``f`` on the platform: the moment ``-r x f``, the axial and the
+    transverse (along ``x``) force, lift-off (normal force <= 0) and the friction
+    coefficient (inf at lift-off). Components; floats and compiled (not arrays)."""
+    f0, f1, f2 = f
+    r0, r1, r2 = r
+    x0, x1, x2 = x
+    off = not f2 > 0.0 and f2 == f2
+    return ((f1 * r2 - f2 * r1, f2 * r0 - f0 * r2, f0 * r1 - f1 * r0),
+            (f0 * r0 + f1 * r1 + f2 * r2) / sqrt(r0 * r0 + r1 * r1 + r2 * r2),
+            f0 * x0 + f1 * x1 + f2 * x2, off, _INF if off else sqrt(f0 * f0 + f1 * f1) / f2)
+
+
 def _single(ball_top: bool, consts: tuple[float, float, tuple[float, ...], tuple[float, ...]],
             limits: DynamicsLimits, p_abs: list[Vec], r: list[Vec], x: list[Vec],
             y: list[Vec], R: Sequence[float], w: Vec, wd: Vec, qdd: Vec) -> LegForces:
@@ -435,15 +449,15 @@ def _single(ball_top: bool, consts: tuple[float, float, tuple[float, ...], tuple
     mu: list[float] = []
     lift_off: list[bool] = []
     max_mu = limits.max_mu
-    for (f0, f1, f2), (r0, r1, r2), (x0, x1, x2) in zip(f, r, x, strict=True):
-        values += (f0, f1, f2)
-        mom += (f1 * r2 - f2 * r1, f2 * r0 - f0 * r2, f0 * r1 - f1 * r0)  # -r x f
-        axial.append((f0 * r0 + f1 * r1 + f2 * r2) / math.sqrt(r0 * r0 + r1 * r1 + r2 * r2))
-        transverse.append(f0 * x0 + f1 * x1 + f2 * x2)
-        normal.append(f2)
-        off = not f2 > 0.0 and f2 == f2
+    for fi, ri, xi in zip(f, r, x, strict=True):
+        values += fi
+        m_i, axial_i, transverse_i, off, mu_i = _leg_outputs(fi, ri, xi, _sqrt_float)
+        mom += m_i
+        axial.append(axial_i)
+        transverse.append(transverse_i)
+        normal.append(fi[2])
         lift_off.append(off)
-        mu.append(_INF if off else _sqrt_float(f0 * f0 + f1 * f1) / f2)
+        mu.append(mu_i)
     finite = all(map(math.isfinite, axial + transverse))
     # One array per type; the outputs are views of it.
     values += [-v for v in values]
@@ -451,10 +465,17 @@ def _single(ball_top: bool, consts: tuple[float, float, tuple[float, ...], tuple
     values += [0.0] * 9
     values += axial + transverse + normal + mu
     values.append(condition)
-    out = np.array(values)
+    flags = [not condition <= limits.max_condition, finite and math.isfinite(condition)]
+    return _pack_forces(np.array(values), np.array(flags + lift_off + [m > max_mu for m in mu]),
+                        ball_top)
+
+
+def _pack_forces(out: FloatArray, flags: NDArray[np.bool_], ball_top: bool) -> LegForces:
+    """:class:`LegForces` of one sample from its blocks (views of them): ``out`` (49,):
+    force on the platform, on the AGV, ``-r x f``, zeros (3 x 3 each), axial, transverse,
+    normal force, mu (3 each), condition; ``flags`` (8,): ill-conditioned, valid, lift-off
+    (3), friction exceeded (3)."""
     vecs = out[:36].reshape(4, 3, 3)
-    flags = np.array([not condition <= limits.max_condition, finite and math.isfinite(condition)]
-                     + lift_off + [m > max_mu for m in mu])
     return LegForces(
         force_on_agv=vecs[1],
         moment_on_agv=vecs[2] if ball_top else vecs[3],

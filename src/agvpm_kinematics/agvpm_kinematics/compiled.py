@@ -24,7 +24,10 @@ it with.
 
 When: batches of at least :data:`MIN_BATCH` samples (platform IK: at the jerk level), when
 numba can be imported and the environment variable ``AGVPM_JIT`` is not ``0``. Numba is
-imported only then, so a node that runs one sample at a time never loads it. The first
+imported only then, so a node that runs one sample at a time never loads it, unless it asks
+for the compiled one-sample chain (``agvpm_dynamics.chain.ChainStepper(compiled=True)``: the
+same cores, plus the AGV steer and drive cores, in three compiled calls per sample, with the
+angles again taken by numpy in between). The first
 call in a fresh checkout compiles (a few seconds per function); the machine code is cached
 next to the sources (``__pycache__``) and loaded in later processes. ``AGVPM_JIT=0`` forces
 the numpy path everywhere (for comparison, or where compiling is not wanted).

@@ -486,12 +486,21 @@ def _pack_single(legs: list[tuple[Any, ...]], ball_top: bool, shape: tuple[int, 
     vec = np.array(flat).reshape((len(vec_at),) + shape + (3, 3))
     flat = [res[i] for i in sca_at for res in legs]
     sca = np.array(flat).reshape((len(sca_at),) + shape + (3,))
+    reachable = np.array([res[0] for res in legs], dtype=bool).reshape(shape + (3,))
+    return _pack_arrays(vec, sca, reachable, ball_top, n_levels)
+
+
+def _pack_arrays(vec: NDArray[np.float64], sca: NDArray[np.float64],
+                 reachable: NDArray[np.bool_], ball_top: bool, n_levels: int) -> PlatformIK:
+    """:class:`PlatformIK` of one pose from its blocks (views of them): ``vec`` (at least
+    ``7 + n_levels``, 3, 3) in the order of ``_VEC_NAMES``; ``sca`` (at least
+    ``3 + n_levels``, 3): ``sin(elevation)``, ``sin(gamma)``, ``cos(gamma)``, then the leg
+    angle rates; the angles are taken here, by numpy."""
     elevation = np.arcsin(sca[0])
     gamma = elevation.copy() if ball_top else np.arctan2(sca[1], sca[2])
     return PlatformIK(
         p_abs=vec[0], top=vec[1], b=vec[2], r=vec[3], x_leg=vec[4], y_leg=vec[5], z_leg=vec[6],
-        gamma=gamma, elevation=elevation,
-        reachable=np.array([res[0] for res in legs], dtype=bool).reshape(shape + (3,)),
+        gamma=gamma, elevation=elevation, reachable=reachable,
         b_dot=vec[7] if n_levels >= 1 else None,
         gamma_dot=sca[3] if n_levels >= 1 else None,
         b_ddot=vec[8] if n_levels >= 2 else None,
