@@ -91,4 +91,18 @@ if [ "$(cat "$stamps/build" 2>/dev/null)" != "$src_hash" ] || [ ! -f install/set
   )
   echo "$src_hash" > "$stamps/build"
 fi
+# 4. numba's machine-code cache (one directory per state of the sources): filled once, so
+#    that the controller starts in ~0.5 s instead of compiling for 20-30 s.
+(
+  set +u
+  # shellcheck disable=SC1091
+  source "$root/env.sh"
+  set -u
+  cache=$(python -c 'from agvpm_kinematics import compiled; print(compiled.cache_dir())')
+  if [ "$(cat "$stamps/numba" 2>/dev/null)" != "$cache" ] || [ ! -d "$cache" ]; then
+    log "compiling the numba paths (first time: about a minute)"
+    python "$root/tools/warm_compiled.py" || exit 1
+    echo "$cache" > "$stamps/numba"
+  fi
+) || exit 1
 log "ready: source $root/env.sh (or use $root/agvpm <command>)"

@@ -37,11 +37,16 @@ class SuiteConfig:
         Smallest leg elevation and AGV-AGV distance.
     governor : GovernorParams
         Command timeout, quaternion tolerance, soft stop and blend (section ``controller``).
+    compiled_chain : bool
+        Whether :meth:`chain_stepper` makes compiled steppers (``ChainStepper(compiled=
+        True)``: the same results, about twice as fast). Not read from the file: the
+        controller sets it from its node parameter ``compiled_chain``.
     """
 
     chain: ChainConfig = dataclasses.field(default_factory=ChainConfig)
     workspace: WorkspaceLimits = dataclasses.field(default_factory=WorkspaceLimits)
     governor: GovernorParams = dataclasses.field(default_factory=GovernorParams)
+    compiled_chain: bool = False
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> SuiteConfig:
@@ -82,7 +87,7 @@ class SuiteConfig:
 
     def chain_stepper(self, initial_heading: Any = None) -> ChainStepper:
         """A fresh streaming chain for this configuration."""
-        return ChainStepper(self.chain, initial_heading)
+        return ChainStepper(self.chain, initial_heading, compiled=self.compiled_chain)
 
 
 def flatten(nested: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:

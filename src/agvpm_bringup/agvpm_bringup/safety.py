@@ -148,7 +148,7 @@ def fork(stepper: ChainStepper) -> ChainStepper:
     Made from the stepper's immutable :meth:`~agvpm_dynamics.chain.ChainStepper.state`
     snapshot, not by a deep copy (a few microseconds instead of about 30).
     """
-    copy_ = ChainStepper(stepper.config)
+    copy_ = ChainStepper(stepper.config, compiled=stepper.compiled)
     copy_.restore(stepper.state())
     return copy_
 

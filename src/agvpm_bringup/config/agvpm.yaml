@@ -68,6 +68,7 @@
     status_rate_hz: 50.0          # controller: /platform/status while nothing changes (0: per command) [Hz]
     driver_timeout: 0.5           # controller: report a silent AGV driver after [s]
     initial_heading_deg: 0.0      # controller: wheel heading before the drivers report [deg]
+    compiled_chain: true          # controller: chain compiled by numba (false: Python floats)
     control_rate_hz: 200.0        # agv_driver: hardware update rate [Hz]
     odom_rate_hz: 50.0            # agv_driver: odometry and joint states [Hz]
     setpoint_timeout: 0.5         # agv_driver: stop the AGV without setpoints for [s]

@@ -40,6 +40,10 @@ _steer_one, _drive_one = _agv['_steer_one'], _agv['_drive_one']
 _drive_torque_one = compile_functions(agv_dynamics, ('_drive_torque_one',),
                                       inline='always')['_drive_torque_one']
 
+#: whether this process has run every signature once (ChainStepper does it at its first
+#: compiled construction: compiling or loading the cache then, not at the first command)
+warm = False
+
 #: first index in the flat IK vector block of b_dot, b_ddot, b_dddot (ik._VEC_NAMES)
 _BD, _BDD, _BDDD = 63, 72, 81
 

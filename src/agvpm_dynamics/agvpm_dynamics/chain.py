@@ -494,7 +494,9 @@ class ChainStepper:
             from agvpm_dynamics import _chain_compiled
             self._kernels = _chain_compiled
             self._compiled_constants = _compiled_constants(config)
-            self._warm_up()
+            if not _chain_compiled.warm:
+                self._warm_up()
+                _chain_compiled.warm = True
 
     @property
     def compiled(self) -> bool:
@@ -502,8 +504,9 @@ class ChainStepper:
         return self._kernels is not None
 
     def _warm_up(self) -> None:
-        """Compile (or load from the cache) every signature a step can use, on a copy of
-        the state: with and without jerk, with and without an interval."""
+        """Compile (or load from the cache) every signature a step can use (with and
+        without jerk, with and without an interval; once per process), then return to the
+        state before."""
         saved = self.state()
         zero = np.zeros(3)
         for jerk in (False, True):
@@ -672,8 +675,15 @@ class ChainStepper:
                            flags=flags)
 
 
+_LAST_COMPILED_CONSTANTS: tuple[ChainConfig | None, tuple[Any, ...]] = (None, ())
+
+
 def _compiled_constants(config: ChainConfig) -> tuple[Any, ...]:
-    """What the compiled step reads of the configuration, as plain values."""
+    """What the compiled step reads of the configuration, as plain values; the last
+    configuration is remembered (configurations are frozen)."""
+    global _LAST_COMPILED_CONSTANTS
+    if _LAST_COMPILED_CONSTANTS[0] is config:
+        return _LAST_COMPILED_CONSTANTS[1]
     mech = config.mechanism
     l2, mass, gravity, inertia = _forces_constants(mech, config.platform)
     legs = tuple(tuple(0.0 if v is None else float(v) for v in leg)
@@ -682,6 +692,8 @@ def _compiled_constants(config: ChainConfig) -> tuple[Any, ...]:
     lims = (lim.max_speed * lim.max_speed, lim.max_acceleration / config.agv.wheel_radius,
             lim.max_steer_rate, lim.max_steer_acceleration, lim.max_drive_torque,
             lim.max_steer_torque)
-    return (mech.layout == 'ball_top', bool(mech._has_height), legs, l2, mass, gravity,
-            inertia, float(config.limits.max_mu), float(config.limits.max_condition),
-            _agv_constants(config.agv), _agv_coefficients(config.agv), lims)
+    out = (mech.layout == 'ball_top', bool(mech._has_height), legs, l2, mass, gravity,
+           inertia, float(config.limits.max_mu), float(config.limits.max_condition),
+           _agv_constants(config.agv), _agv_coefficients(config.agv), lims)
+    _LAST_COMPILED_CONSTANTS = (config, out)
+    return out

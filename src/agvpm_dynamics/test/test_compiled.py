@@ -13,6 +13,7 @@ from agvpm_dynamics.chain import ChainConfig, ChainStepper, solve_trajectory
 from agvpm_dynamics.params import PlatformParams
 from agvpm_kinematics import Mechanism, compiled, paper_maneuver_1
 
+compiled.use_cache_dir()   # before numba is imported (see compiled.cache_dir)
 pytest.importorskip('numba')
 
 FIELDS = ['force_on_agv', 'moment_on_agv', 'force_on_platform', 'moment_on_platform',

@@ -29,18 +29,26 @@ for the compiled one-sample chain (``agvpm_dynamics.chain.ChainStepper(compiled=
 same cores, plus the AGV steer and drive cores, in three compiled calls per sample, with the
 angles again taken by numpy in between). The first
 call in a fresh checkout compiles (a few seconds per function); the machine code is cached
-next to the sources (``__pycache__``) and loaded in later processes. ``AGVPM_JIT=0`` forces
+(:func:`cache_dir`: one directory per state of the sources, since numba itself would miss a
+change in a file it inlined) and loaded in later processes. ``AGVPM_JIT=0`` forces
 the numpy path everywhere (for comparison, or where compiling is not wanted).
 """
 
 from __future__ import annotations
 
+import hashlib
+import importlib.util
 import os
+import shutil
+import sys
 import types
 from collections.abc import Iterable
+from pathlib import Path
 from typing import Any
 
-__all__ = ['MIN_BATCH', 'available', 'use', 'compile_functions', 'OPTIONS']
+__all__ = ['MIN_BATCH', 'OPTIONS', 'PACKAGES', 'available', 'cache_dir', 'compile_functions',
+           'use_cache_dir',
+           'use']
 
 #: Smallest batch run compiled; smaller ones take the numpy path (no import, no compile).
 MIN_BATCH = 2048
@@ -52,12 +60,50 @@ OPTIONS: dict[str, Any] = {'cache': True, 'error_model': 'numpy', 'nogil': True}
 _available: bool | None = None
 
 
+#: the packages whose code is compiled (the key of the machine-code cache hashes them)
+PACKAGES = ('agvpm_kinematics', 'agvpm_dynamics', 'agvpm_agv')
+
+
+def cache_dir() -> Path | None:
+    """Where numba's cache goes: ``__pycache__/numba-<hash>`` of this package, the hash
+    over every source file of :data:`PACKAGES`; None if a package cannot be found.
+
+    Numba checks only the file of the function it compiles: a compiled loop that inlines a
+    core from another file (all of them do) would load stale machine code after that other
+    file changed. A directory per state of the sources cannot.
+    """
+    digest = hashlib.sha256()
+    for name in PACKAGES:
+        spec = importlib.util.find_spec(name)   # top-level: found, not imported
+        if spec is None or not spec.submodule_search_locations:
+            return None
+        for path in sorted(Path(next(iter(spec.submodule_search_locations))).glob('*.py')):
+            digest.update(path.name.encode())
+            digest.update(path.read_bytes())
+    return Path(__file__).resolve().parent / '__pycache__' / f'numba-{digest.hexdigest()[:16]}'
+
+
+def use_cache_dir() -> None:
+    """Point numba at :func:`cache_dir` (before numba is imported; a ``NUMBA_CACHE_DIR``
+    given by the user wins) and remove the caches of earlier sources."""
+    if 'numba' in sys.modules or 'NUMBA_CACHE_DIR' in os.environ:
+        return
+    path = cache_dir()
+    if path is None:
+        return
+    os.environ['NUMBA_CACHE_DIR'] = str(path)
+    for old in path.parent.glob('numba-*'):
+        if old != path:
+            shutil.rmtree(old, ignore_errors=True)
+
+
 def available() -> bool:
     """Whether the compiled paths may be used: numba importable and ``AGVPM_JIT`` != 0."""
     global _available
     if os.environ.get('AGVPM_JIT', '1').strip() == '0':
         return False
     if _available is None:
+        use_cache_dir()
         try:
             import numba  # noqa: F401
         except ImportError:

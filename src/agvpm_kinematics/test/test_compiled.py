@@ -11,6 +11,7 @@ import pytest
 
 from agvpm_kinematics import Mechanism, compiled, ik, platform_ik, rotvec_to_matrix
 
+compiled.use_cache_dir()   # before numba is imported (see compiled.cache_dir)
 pytest.importorskip('numba')
 
 FIELDS = ['p_abs', 'top', 'b', 'r', 'x_leg', 'y_leg', 'z_leg', 'gamma', 'elevation',
@@ -127,3 +128,22 @@ def test_numba_is_imported_only_for_large_batches(block, n, expected):
     out = subprocess.run([sys.executable, '-c', SCRIPT.format(block=block, n=n)],
                          capture_output=True, text=True, timeout=120, check=True)
     assert out.stdout.strip() == expected, out.stderr
+
+
+def test_cache_dir_follows_every_source_file(tmp_path, monkeypatch):
+    """Numba's own cache checks only the file of the compiled function; the directory it is
+    pointed at changes with any source file of the compiled packages."""
+    for name in ('agvpm_pkg_a', 'agvpm_pkg_b'):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / '__init__.py').write_text('x = 1\n')
+    (tmp_path / 'agvpm_pkg_b' / 'core.py').write_text('def f():\n    return 1\n')
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(compiled, 'PACKAGES', ('agvpm_pkg_a', 'agvpm_pkg_b'))
+    first = compiled.cache_dir()
+    assert first is not None and first.name.startswith('numba-')
+    assert compiled.cache_dir() == first
+    (tmp_path / 'agvpm_pkg_b' / 'core.py').write_text('def f():\n    return 2\n')
+    second = compiled.cache_dir()
+    assert second != first
+    monkeypatch.setattr(compiled, 'PACKAGES', ('agvpm_pkg_a', 'agvpm_no_such_package'))
+    assert compiled.cache_dir() is None

@@ -31,11 +31,16 @@ The node is thin: messages to arrays, one call of :class:`agvpm_bringup.safety.S
 (which holds every decision and the library chain), arrays to messages. The per-command
 topics skip rclpy's message objects: ``/platform/command`` is read raw and the setpoints,
 torques and leg loads are published as bytes (:mod:`agvpm_agv.nodes.wire`); bytes that are
-not a whole command are refused as ``malformed``.
+not a whole command are refused as ``malformed``. The chain runs compiled
+(``compiled_chain``, default on: ``ChainStepper(compiled=True)``, the same results bit for
+bit, about twice as fast), made ready before the node subscribes to anything: loaded from
+numba's cache in ~0.5 s, compiled in ~20-30 s where the cache is cold (``make setup`` fills
+it); without numba the controller says so and runs the float path.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
@@ -56,6 +61,7 @@ from agvpm_bringup import conversions as conv
 from agvpm_bringup.config import SuiteConfig
 from agvpm_bringup.nodes.markers import marker_array
 from agvpm_bringup.nodes.params import declare_suite_parameters, parameter
+from agvpm_dynamics.chain import ChainStepper
 from agvpm_bringup.pose_filter import PoseDifferentiator
 from agvpm_bringup.safety import Outcome, Supervisor
 from agvpm_msgs.msg import AgvSetpoint, AgvTorque, LegLoad, MotionBaseStatus, PlatformCommand
@@ -89,10 +95,17 @@ class Controller(Node):
             self, 'initial_heading_deg', 0.0,
             'wheel heading (REP 103) assumed for an AGV whose driver has not reported its '
             'steer angle before the first command [deg]'))
+        compiled_chain = bool(parameter(
+            self, 'compiled_chain', True,
+            'run the chain compiled (numba; the same results, about twice as fast); falls '
+            'back to the float path where numba is missing'))
         if not (self.tick_rate > 0 and markers_rate > 0 and self.driver_timeout > 0):
             raise ValueError('controller_rate_hz, markers_rate_hz, driver_timeout must be > 0')
         if not self.status_rate >= 0:
             raise ValueError('status_rate_hz must be >= 0')
+        self.chain_path = 'float'
+        if compiled_chain:
+            self.config = self._compiled(self.config)
 
         self.sup = Supervisor(self.config, self.tick_rate)
         self.sup.heading_seed = np.full(3, math.radians(self.initial_heading))
@@ -141,7 +154,20 @@ class Controller(Node):
         self.create_timer(1.0, self.on_diagnostics)
         self.create_timer(1.0 / markers_rate, self.on_markers)
         self.get_logger().info(
-            f'layout {self.config.chain.mechanism.layout}; waiting for /platform/command')
+            f'layout {self.config.chain.mechanism.layout}, chain {self.chain_path}; waiting '
+            'for /platform/command')
+
+    def _compiled(self, config: SuiteConfig) -> SuiteConfig:
+        """``config`` with compiled steppers, once they are ready (compiled or loaded from
+        numba's cache here, before any subscription exists); unchanged if they cannot be."""
+        start = time.monotonic()
+        try:
+            ChainStepper(config.chain, compiled=True)
+        except Exception as exc:  # no numba, or it failed: the float path is complete
+            self.get_logger().warn(f'compiled chain unavailable ({exc}); chain on floats')
+            return config
+        self.chain_path = f'compiled (ready in {time.monotonic() - start:.2f} s)'
+        return dataclasses.replace(config, compiled_chain=True)
 
     # -- inputs ---------------------------------------------------------------------------
     def on_command(self, data: bytes) -> None:
