@@ -48,12 +48,13 @@ PROCESSES = ('controller', 'agv1', 'agv2', 'agv3', 'observer', 'recorder', 'laun
 
 
 def run_rates(workdir: pathlib.Path, rates: list[float], duration: float, *, record: bool,
-              domain_id: int, pause: float = 3.0, fastdds_profile: str | None = None
+              domain_id: int, pause: float = 3.0, fastdds_profile: str | None = None,
+              params: str | None = None
               ) -> list[dict[str, Any]]:
     """One suite, the rates one after the other; a result per rate."""
     phases = []
     with Run(workdir, record=record, domain_id=domain_id,
-             fastdds_profile=fastdds_profile) as run:
+             fastdds_profile=fastdds_profile, params=params) as run:
         for rate in rates:
             print(f'{rate:g} Hz for {duration:g} s ...', flush=True)
             phases.append(run.commands(rate, duration, sample_period=2.0))
@@ -95,7 +96,8 @@ def print_rates(results: list[dict[str, Any]]) -> None:
           f'({os.cpu_count()} CPUs)', flush=True)
 
 
-def profile_controller(n: int, rate: float = 1000.0) -> dict[str, float]:
+def profile_controller(n: int, rate: float = 1000.0, params: str | None = None
+                       ) -> dict[str, float]:
     """Time the controller's command callback in-process; microseconds per command."""
     import rclpy
     import rclpy.publisher
@@ -139,7 +141,8 @@ def profile_controller(n: int, rate: float = 1000.0) -> dict[str, float]:
         (ctl.Controller, '_publish_status', '    status message and publish'),
         (rclpy.publisher.Publisher, 'publish', '    publish calls (10)'),
     ]
-    rclpy.init(args=['bench', '--ros-args', '--params-file', str(default_params_file())])
+    rclpy.init(args=['bench', '--ros-args', '--params-file',
+                     str(params or default_params_file())])
     try:
         node = ctl.Controller()
         msgs = trajectory_to_commands(bench_trajectory(rate), 0)
@@ -196,6 +199,9 @@ def main(argv: list[str] | None = None) -> int:
                         help='run the suite with this Fast DDS profile (e.g. UDP on the '
                         'loopback interface only), with ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET '
                         'and ROS_STATIC_PEERS=127.0.0.1')
+    parser.add_argument('--params', metavar='FILE',
+                        help='parameter file of the suite (default: the packaged one); e.g. '
+                        'one with compiled_chain: false for the float chain')
     parser.add_argument('--profile-controller', type=int, metavar='N',
                         help='time the controller callback on N commands instead')
     args = parser.parse_args(argv)
@@ -203,14 +209,15 @@ def main(argv: list[str] | None = None) -> int:
         (lambda data: pathlib.Path(args.json).write_text(json.dumps(data, indent=1)))
         if args.json else (lambda _data: None))
     if args.profile_controller:
-        out(profile_controller(args.profile_controller))
+        out(profile_controller(args.profile_controller, params=args.params))
         return 0
     rates = [float(r) for r in args.rates.split(',') if r.strip()]
     workdir = pathlib.Path(args.keep or tempfile.mkdtemp(prefix='agvpm_bench_latency_'))
     workdir.mkdir(parents=True, exist_ok=True)
     try:
         results = run_rates(workdir, rates, args.duration, record=args.record,
-                            domain_id=args.domain_id, fastdds_profile=args.fastdds_profile)
+                            domain_id=args.domain_id, fastdds_profile=args.fastdds_profile,
+                            params=args.params)
     finally:
         if not args.keep:
             shutil.rmtree(workdir, ignore_errors=True)

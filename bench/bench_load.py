@@ -297,8 +297,9 @@ class Run:
     """The suite, the probe and the watcher of one benchmark run (a context manager)."""
 
     def __init__(self, workdir: pathlib.Path, *, record: bool, domain_id: int,
-                 fastdds_profile: str | None = None) -> None:
+                 fastdds_profile: str | None = None, params: str | None = None) -> None:
         self.dir = workdir
+        self.params = params
         self.record = record
         self.env = dict(os.environ)
         self.env['ROS_DOMAIN_ID'] = str(domain_id)
@@ -319,6 +320,8 @@ class Run:
                 '--runs-dir', str(self.dir / 'runs')]
         if not self.record:
             args.append('--no-record')
+        if self.params:
+            args += ['--params', str(self.params)]
         self.procs['launch'] = Proc('launch', args, self.dir / 'launch.log', self.env)
         names = [n for n in SUITE if self.record or n != 'recorder']
         deadline = time.monotonic() + 60

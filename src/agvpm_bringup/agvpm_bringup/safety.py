@@ -146,11 +146,10 @@ def fork(stepper: ChainStepper) -> ChainStepper:
     """An independent copy of a streaming chain (its steer history), sharing the config.
 
     Made from the stepper's immutable :meth:`~agvpm_dynamics.chain.ChainStepper.state`
-    snapshot, not by a deep copy (a few microseconds instead of about 30).
+    snapshot (:meth:`~agvpm_dynamics.chain.ChainStepper.copy`), not by a deep copy (a few
+    microseconds instead of about 30).
     """
-    copy_ = ChainStepper(stepper.config, compiled=stepper.compiled)
-    copy_.restore(stepper.state())
-    return copy_
+    return stepper.copy()
 
 
 def solve(stepper: ChainStepper, m: PlatformMotion, workspace: WorkspaceLimits) -> ChainOutputs:

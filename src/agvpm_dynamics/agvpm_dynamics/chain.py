@@ -503,6 +503,16 @@ class ChainStepper:
         """Whether steps run compiled."""
         return self._kernels is not None
 
+    def copy(self) -> ChainStepper:
+        """An independent stepper in this one's state, sharing its config and path: what
+        ``ChainStepper(config, compiled=...)`` plus :meth:`restore` of :meth:`state` gives,
+        without the constructor's checks (a few microseconds)."""
+        other = object.__new__(ChainStepper)
+        other.__dict__.update(self.__dict__)
+        other._tracker = SteerTracker(self.config.agv)
+        other.restore(self.state())
+        return other
+
     def _warm_up(self) -> None:
         """Compile (or load from the cache) every signature a step can use (with and
         without jerk, with and without an interval; once per process), then return to the

@@ -209,3 +209,22 @@ def test_defaults_are_the_contract():
     assert isinstance(ChainConfig().platform, PlatformParams)
     assert isinstance(ChainConfig().agv, AgvParams)
     assert ChainConfig().mechanism.layout == 'ball_bottom'
+
+
+def test_stepper_copy_is_independent(trajectory_factory):
+    traj = trajectory_factory(np.random.default_rng(26), n=40, rate_hz=200.0, with_jerk=False)
+    stepper = ChainStepper(ChainConfig(), initial_heading=0.2)
+
+    def step(s, k):
+        return _fields(s.step(traj.t[k], traj.q[k], traj.R[k], traj.q_dot[k], traj.omega[k],
+                              traj.q_ddot[k], traj.omega_dot[k]))
+
+    for k in range(20):
+        step(stepper, k)
+    twin = stepper.copy()
+    assert twin.config is stepper.config and twin.compiled == stepper.compiled
+    ahead = [step(twin, k) for k in range(20, 30)]      # the copy goes on ...
+    assert stepper.state().t_prev == traj.t[19]          # ... the original does not move
+    for k in range(20, 30):
+        for name, value in step(stepper, k).items():
+            np.testing.assert_array_equal(value, ahead[k - 20][name], err_msg=name)

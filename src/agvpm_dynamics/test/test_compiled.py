@@ -172,6 +172,10 @@ def test_compiled_stepper_state_reset_and_refusals(trajectory_factory, monkeypat
     for k in range(30):
         floats.step(*args(k))
         fast.step(*args(k))
+    twin, twin_ref = fast.copy(), floats.copy()
+    assert twin.compiled and not twin_ref.compiled
+    for k in range(30, 35):     # copies go ahead on their own ...
+        _assert_identical(twin.step(*args(k)), twin_ref.step(*args(k)), f'copy, {k}')
     saved = fast.state()
     for k in range(40, 50):
         fast.step(*args(k, 1.0))
