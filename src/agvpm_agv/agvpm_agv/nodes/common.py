@@ -14,6 +14,7 @@ import dataclasses
 import faulthandler
 import os
 import re
+import signal
 import sys
 from collections.abc import Callable
 from typing import Any
@@ -121,6 +122,23 @@ def make_executor(kind: str | None = None) -> Executor:
 CLEANUP_TIMEOUT = 5.0
 
 
+_spinning = False
+_interrupted = False
+
+
+def _on_sigint(signum: int, frame: Any) -> None:
+    """Python's SIGINT handler (rclpy's own, in C, calls it after its own work). While the
+    node spins it only ends the spin loop (after the callback running now): raising
+    KeyboardInterrupt, as Python's default handler does, lands in whichever callback runs
+    then, and the EventsExecutor logs that as a FATAL error with a traceback (seen at the
+    end of normal runs, two processes in four). Before the spin loop it raises as the
+    default handler does."""
+    global _interrupted
+    if not _spinning:
+        raise KeyboardInterrupt
+    _interrupted = True
+
+
 def run_node(factory: Callable[[], Node], name: str, args: list[str] | None = None) -> int:
     """Run a node the Jazzy way: init, spin until Ctrl-C or shutdown, destroy, try_shutdown.
 
@@ -129,6 +147,9 @@ def run_node(factory: Callable[[], Node], name: str, args: list[str] | None = No
     traceback. A shutdown that arrives while the node is still being built (SIGINT/SIGTERM
     during start-up) ends quietly with status 0.
     """
+    global _spinning, _interrupted
+    signal.signal(signal.SIGINT, _on_sigint)    # before rclpy.init: rclpy's calls it
+    _interrupted = False
     rclpy.init(args=args)
     node = None
     try:
@@ -137,7 +158,8 @@ def run_node(factory: Callable[[], Node], name: str, args: list[str] | None = No
         executor.add_node(node)
         # spin_once in a Python loop, not spin(): the EventsExecutor's spin() runs in C++
         # and does not return when the signal handler shuts the context down
-        while rclpy.ok():
+        _spinning = True
+        while rclpy.ok() and not _interrupted:
             executor.spin_once(timeout_sec=0.2)
     except ValueError as exc:
         print(f'{name}: {exc}', file=sys.stderr)
@@ -150,6 +172,7 @@ def run_node(factory: Callable[[], Node], name: str, args: list[str] | None = No
         if rclpy.ok():
             raise
     finally:
+        _spinning = False
         # (no executor.shutdown(): the EventsExecutor's blocks once the context is down)
         # Destroying the node, or the executor as the interpreter ends, can hang spinning a
         # core (seen: drivers left behind at 60-75 % of a core for an hour after their
