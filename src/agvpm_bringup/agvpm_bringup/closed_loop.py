@@ -3,7 +3,7 @@
 Pure numpy (no ROS); the platform observer node feeds it odometries and commands.
 
 * :class:`CommandHistory` keeps the newest stamped command poses and interpolates them at
-  any instant (position linearly, rotation along the geodesic), so the realised pose is
+  any instant (position linearly, rotation along the geodesic: slerp), so the realised pose is
   compared with the command of the odometry's time, not with the newest command.
 * :class:`PoseTracker` runs the forward kinematics on the three latest odometries. Two
   things decide whether its answer can be trusted:
@@ -32,6 +32,7 @@ measured AGV points (the IK's branch: legs leaning outward, platform above the f
 from __future__ import annotations
 
 import bisect
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -39,8 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agvpm_kinematics import Mechanism, forward_kinematics, platform_ik
-from agvpm_kinematics.rotation import matrix_to_rotvec, normalize_quat, quat_to_matrix, \
-    rotvec_to_matrix
+from agvpm_kinematics.rotation import quat_to_matrix
 
 __all__ = ['CommandHistory', 'Odometry', 'PoseTracker', 'Realized']
 
@@ -83,21 +83,32 @@ class CommandHistory:
         return True
 
     @staticmethod
-    def arrays(pose: Pose7) -> PoseArrays | None:
+    def _unit(pose: Pose7) -> tuple[list[float], list[float]] | None:
+        """Position and unit quaternion of a command pose as floats; None if it is not a
+        valid pose (non-finite values, a quaternion of norm < 0.5)."""
+        values = [float(v) for v in pose[:7]]
+        if not all(map(math.isfinite, values)):
+            return None
+        norm = math.sqrt(sum(v * v for v in values[3:]))
+        if norm < 0.5:
+            return None
+        return values[:3], [v / norm for v in values[3:]]
+
+    @classmethod
+    def arrays(cls, pose: Pose7) -> PoseArrays | None:
         """A command pose as (q, R); None if it is not a valid pose (non-finite values, a
         quaternion of norm < 0.5)."""
-        q, quat = np.array(pose[:3], dtype=float), np.array(pose[3:7], dtype=float)
-        if not (np.isfinite(q).all() and np.isfinite(quat).all()) or np.linalg.norm(quat) < 0.5:
-            return None
-        return q, quat_to_matrix(normalize_quat(quat))
+        unit = cls._unit(pose)
+        return None if unit is None else (np.array(unit[0]), quat_to_matrix(np.array(unit[1])))
 
     def newest_valid(self) -> PoseArrays | None:
         """The newest command that is a valid pose, as (q, R)."""
         return next((p for p in map(self.arrays, reversed(self.poses)) if p is not None), None)
 
     def at(self, t_ns: int) -> PoseArrays | None:
-        """The command interpolated at t_ns [ns]; None before the buffered stream, more than
-        ``hold_s`` after it, or next to an invalid command."""
+        """The command interpolated at t_ns [ns]: the position linearly, the rotation along
+        the geodesic (slerp); None before the buffered stream, more than ``hold_s`` after it,
+        or next to an invalid command."""
         stamps = self.stamps
         if not stamps:
             return None
@@ -107,12 +118,29 @@ class CommandHistory:
         if j == len(stamps):
             return self.arrays(self.poses[-1]) if t_ns - stamps[-1] < self.hold_ns else None
         t0, t1 = stamps[j - 1], stamps[j]
-        p0, p1 = self.arrays(self.poses[j - 1]), self.arrays(self.poses[j])
+        p0, p1 = self._unit(self.poses[j - 1]), self._unit(self.poses[j])
         if p0 is None or p1 is None:
             return None
-        (q0, R0), (q1, R1) = p0, p1
+        (q0, u0), (q1, u1) = p0, p1
         s = (t_ns - t0) / (t1 - t0)
-        return q0 + s * (q1 - q0), rotvec_to_matrix(s * matrix_to_rotvec(R1 @ R0.T)) @ R0
+        q = np.array([a + s * (b - a) for a, b in zip(q0, q1, strict=True)])
+        return q, quat_to_matrix(np.array(_slerp(u0, u1, s)))
+
+
+def _slerp(u0: list[float], u1: list[float], s: float) -> list[float]:
+    """Unit quaternion a fraction s of the way from u0 to u1 along the shorter arc (the
+    geodesic between the two rotations)."""
+    if sum(a * b for a, b in zip(u0, u1, strict=True)) < 0.0:
+        u1 = [-b for b in u1]         # q and -q are the same rotation: take the shorter arc
+    # the angle between them, accurate also when it is tiny (acos of the dot is not)
+    theta = 2.0 * math.atan2(math.dist(u0, u1), math.hypot(*(a + b for a, b in zip(u0, u1,
+                                                                                  strict=True))))
+    if theta < 1e-12:
+        return list(u0)
+    w0, w1 = math.sin((1.0 - s) * theta), math.sin(s * theta)
+    out = [w0 * a + w1 * b for a, b in zip(u0, u1, strict=True)]
+    norm = math.sqrt(sum(v * v for v in out))
+    return [v / norm for v in out]
 
 
 @dataclass(frozen=True)
@@ -128,13 +156,15 @@ class Odometry:
 @dataclass(frozen=True)
 class Realized:
     """A realised platform pose at ``stamp_ns`` [ns]: ``q`` (3,) [m] and ``R`` (3, 3),
-    world frame; ``seed`` says where the forward kinematics started ('command' or
-    'previous')."""
+    world frame; ``seed`` says where the forward kinematics started ('command', 'previous'
+    or 'newest command'); ``command``: the command at ``stamp_ns`` (None outside the
+    command stream)."""
 
     stamp_ns: int
     q: NDArray[np.float64]
     R: NDArray[np.float64]
     seed: str
+    command: PoseArrays | None
 
 
 class PoseTracker:
@@ -201,4 +231,4 @@ class PoseTracker:
             return None
         name, pose = found
         self.previous = pose
-        return Realized(stamp_ns, pose[0], pose[1], name)
+        return Realized(stamp_ns, pose[0], pose[1], name, at)

@@ -74,6 +74,8 @@ def test_realized_pose_tracks_the_maneuver(layout, maneuver) -> None:
         got = tracker.update(_odoms(mech, traj, k, (0.0, 0.005, 0.015)), hist)
         assert got is not None and got.seed == 'command'
         assert got.stamp_ns == int(round(traj.t[k] * NS))
+        assert got.command is not None and np.array_equal(got.command[0],
+                                                          hist.at(got.stamp_ns)[0])
         worst_q = max(worst_q, float(np.linalg.norm(got.q - traj.q[k])))
         worst_r = max(worst_r, _rot_err(got.R, traj.R[k]))
     # the extrapolation over 15 ms with the AGV velocity: second-order error only
@@ -120,7 +122,7 @@ def test_a_wrong_assembly_mode_does_not_stick(layout) -> None:
     assert np.linalg.norm(got.q - traj.q[k]) < 1e-10 and _rot_err(got.R, traj.R[k]) < 1e-10
     # without a command at that time the previous solution is the start, and says so
     got = tracker.update(odoms, CommandHistory())
-    assert got is not None and got.seed == 'previous'
+    assert got is not None and got.seed == 'previous' and got.command is None
 
 
 def test_odometries_far_apart_give_no_pose() -> None:
@@ -163,3 +165,26 @@ def test_seeds_and_refusals() -> None:
     alone = PoseTracker(mech)
     alone.previous = (np.asarray(mirror.q), np.asarray(mirror.R))
     assert alone.update(odoms, CommandHistory()) is None
+
+
+def test_interpolated_rotation_is_the_geodesic() -> None:
+    """slerp of the quaternions equals exp(s log(R1 R0^T)) R0, also for quaternions of
+    opposite sign (the same rotation) and for nearly equal rotations."""
+    rng = np.random.default_rng(3)
+    worst = 0.0
+    for k in range(300):
+        R0 = rotvec_to_matrix(rng.normal(size=3))
+        step = rng.normal(size=3)
+        step *= (1e-4 if k % 3 == 0 else rng.uniform(0.0, 3.0)) / np.linalg.norm(step)
+        R1 = rotvec_to_matrix(step) @ R0
+        quat1 = matrix_to_quat(R1) * (-1.0 if k % 2 else 1.0)
+        hist = CommandHistory()
+        hist.append(0, (0.0, 0.0, 0.1, *matrix_to_quat(R0)))
+        hist.append(NS, (1.0, 0.0, 0.1, *quat1))
+        t_ns = int(rng.uniform() * NS)
+        s = t_ns / NS
+        q, R = hist.at(t_ns)
+        want = rotvec_to_matrix(s * matrix_to_rotvec(R1 @ R0.T)) @ R0
+        worst = max(worst, _rot_err(R, want))
+        assert abs(q[0] - s) < 1e-9
+    assert worst < 1e-12, worst

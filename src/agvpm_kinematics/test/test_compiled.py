@@ -120,7 +120,7 @@ print(compiled.available(), loaded)
 
 
 @pytest.mark.parametrize(('block', 'n', 'expected'), [
-    (False, 100, 'True False'),      # small batches never import numba (the nodes' case)
+    (False, 100, 'True False'),      # small batches never import numba (drivers, observer)
     (True, 5000, 'False False'),     # no numba: the numpy path, no error
     (False, 5000, 'True True'),
 ])

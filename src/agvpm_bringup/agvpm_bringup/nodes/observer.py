@@ -100,7 +100,7 @@ class Observer(Node):
         err.header.stamp = conv.ns_to_stamp(realized.stamp_ns)
         err.converged = True
         self.realized_pub.publish(conv.pose_stamped(err.header.stamp, q, R))
-        ref = self.commands.at(realized.stamp_ns)
+        ref = realized.command
         if ref is None:
             return  # no command at this time: nothing to compare with
         dq = q - ref[0]
