@@ -39,29 +39,34 @@ def _topics() -> dict[str, type]:
     return topics
 
 
-def _params() -> pathlib.Path:
+def _params(chain: str) -> pathlib.Path:
     """The default parameters with a 2 s command timeout and a 3 s driver setpoint timeout
     (longer, as by default, so that the controller's soft stop at the end comes first): this
     test compares every output with the library, and a process starved of CPU by other work
     on the machine must not turn that into a soft stop or a watchdog stop (both have tests
-    of their own)."""
+    of their own). ``chain``: 'compiled' (the default) or 'float' (compiled_chain false)."""
     from agvpm_bringup.config import default_params_file
     text = default_params_file().read_text()
     assert text.count('command_timeout: 0.25') == 1
     assert text.count('setpoint_timeout: 0.5 ') == 1
+    assert text.count('compiled_chain: true ') == 1
     path = pathlib.Path(tempfile.mkdtemp(prefix='agvpm_suite_')) / 'params.yaml'
     path.write_text(text.replace('command_timeout: 0.25', 'command_timeout: 2.0')
-                    .replace('setpoint_timeout: 0.5 ', 'setpoint_timeout: 3.0 '))
+                    .replace('setpoint_timeout: 0.5 ', 'setpoint_timeout: 3.0 ')
+                    .replace('compiled_chain: true ',
+                             f'compiled_chain: {str(chain == "compiled").lower()} '))
     return path
 
 
 PARAMS = None
+CHAIN = ''
 
 
-@pytest.fixture
-def suite(procs: Procs):  # type: ignore[no-untyped-def]
-    global PARAMS
-    PARAMS = _params()
+@pytest.fixture(params=['compiled', 'float'])
+def suite(procs: Procs, request):  # type: ignore[no-untyped-def]
+    global PARAMS, CHAIN
+    CHAIN = request.param
+    PARAMS = _params(CHAIN)
     launch = procs.python('agvpm_bringup.tools.launch', '--no-record', '--color', 'never',
                           '--params', str(PARAMS))
     probe = RosProbe(_topics())
@@ -115,6 +120,9 @@ def test_maneuver_through_the_running_suite(suite, procs: Procs) -> None:  # typ
 
     commands = probe.get('/platform/command')
     assert len(commands) == n_cmd
+    # the controller ran the chain the parameter asked for (both give the library's
+    # results: compared below with the float stepper)
+    assert f'chain {CHAIN}' in procs.log(launch), procs.log(launch)
     statuses = probe.get('/platform/status')
     codes = [s.code for s in statuses]
     changes = [c for j, c in enumerate(codes) if j == 0 or c != codes[j - 1]]
@@ -122,8 +130,9 @@ def test_maneuver_through_the_running_suite(suite, procs: Procs) -> None:  # typ
     assert changes in (['', 'command_timeout'], ['']), changes
 
     # the library chain for the same commands, seeded like the controller (no driver had
-    # reported a heading before the first command: initial_heading_deg = 0)
+    # reported a heading before the first command: initial_heading_deg = 0), on floats
     config = SuiteConfig.from_yaml(default_params_file())
+    assert not config.compiled_chain
     stepper = config.chain_stepper(np.zeros(3))
     expected = {}
     for msg in commands:
@@ -214,3 +223,17 @@ def _largest_stamp_gap(msgs: list[object], start_ns: int, end_ns: int) -> float:
 
 if __name__ == '__main__':
     sys.exit(subprocess.call([sys.executable, '-m', 'pytest', '-s', __file__]))
+
+
+def test_controller_without_numba_says_so_and_runs_on_floats(procs: Procs) -> None:
+    from agvpm_bringup.config import default_params_file
+    env = dict(os.environ, AGVPM_JIT='0')   # as if numba were missing
+    ctl = procs.python('agvpm_bringup.nodes.controller', '--ros-args', '--params-file',
+                       str(default_params_file()), env=env)
+    deadline = time.monotonic() + 30.0
+    while 'waiting for /platform/command' not in procs.log(ctl) and ctl.poll() is None \
+            and time.monotonic() < deadline:
+        time.sleep(0.1)
+    log = procs.log(ctl)
+    assert ctl.poll() is None, log
+    assert 'compiled chain unavailable' in log and 'chain float' in log, log
