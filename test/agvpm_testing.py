@@ -136,7 +136,14 @@ class RosProbe:
         self.subscriptions = {
             topic: self.node.create_subscription(cls, topic, self._cb(topic), qos)
             for topic, cls in topics.items()}
-        self.executor = SingleThreadedExecutor(context=self.context)
+        # the suite's executor (agvpm_agv.nodes.common.make_executor): several times cheaper
+        # per message than the SingleThreadedExecutor, so that a probe in a test process
+        # that shares two loaded cores keeps up with the suite's topics
+        if os.environ.get('AGVPM_EXECUTOR', 'events').strip().lower() == 'single':
+            self.executor = SingleThreadedExecutor(context=self.context)
+        else:
+            from rclpy.experimental import EventsExecutor
+            self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self._spin, daemon=True)
         self.running = True
