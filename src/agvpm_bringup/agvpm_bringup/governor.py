@@ -250,13 +250,17 @@ def validate_command(
         Codes ``non_finite``, ``out_of_range`` (a magnitude above :data:`MAX_MAGNITUDE`),
         ``bad_quaternion``, ``stamp_not_increasing``.
     """
-    if not (np.isfinite(q).all() and np.isfinite(quat).all() and np.isfinite(vectors).all()):
+    # on Python floats: for one command numpy's per-call cost would dominate
+    position = np.ravel(q).tolist()
+    others = np.ravel(vectors).tolist()
+    quat_f = np.ravel(quat).tolist()
+    if not all(map(math.isfinite, position + others + quat_f)):
         return 'non_finite', 'command holds a NaN or infinite value'
-    biggest = max(float(np.max(np.abs(q))), float(np.max(np.abs(vectors), initial=0.0)))
+    biggest = max(map(abs, position + others))
     if biggest > MAX_MAGNITUDE:
         return ('out_of_range',
                 f'command holds the value {biggest:.3g}, beyond {MAX_MAGNITUDE:g} in magnitude')
-    norm = float(np.linalg.norm(quat))
+    norm = math.sqrt(sum(x * x for x in quat_f))
     if abs(norm - 1.0) > quaternion_tolerance:
         return ('bad_quaternion',
                 f'orientation quaternion has norm {norm:.6g}, not 1 '

@@ -12,6 +12,8 @@ Conventions
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -122,6 +124,12 @@ def normalize_quat(quat: ArrayLike) -> NDArray[np.float64]:
         Unit quaternion ``(x, y, z, w)``.
     """
     quat = np.asarray(quat, dtype=np.float64)
+    if quat.shape == (4,):   # one: on floats (numpy's per-call cost dominates), same result
+        x, y, z, w = quat.tolist()
+        n = math.sqrt(x * x + y * y + z * z + w * w)
+        if n == 0.0:
+            raise ValueError('cannot normalise a zero quaternion')
+        return np.array([x / n, y / n, z / n, w / n])
     if quat.shape[-1:] != (4,):
         raise ValueError(f'quaternion: expected shape (..., 4) in (x, y, z, w), got {quat.shape}')
     norm = np.sqrt(np.sum(quat * quat, axis=-1, keepdims=True))
@@ -146,6 +154,13 @@ def quat_to_matrix(quat: ArrayLike) -> NDArray[np.float64]:
         Rotation matrix ``R`` with ``v_b = R @ v_a``.
     """
     quat = np.asarray(quat, dtype=np.float64)
+    if quat.shape == (4,):   # one: on floats (numpy's per-call cost dominates), same result
+        x, y, z, w = quat.tolist()
+        return np.array([1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w),
+                         2.0 * (x * z + y * w), 2.0 * (x * y + z * w),
+                         1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w),
+                         2.0 * (x * z - y * w), 2.0 * (y * z + x * w),
+                         1.0 - 2.0 * (x * x + y * y)]).reshape(3, 3)
     if quat.shape[-1:] != (4,):
         raise ValueError(f'quaternion: expected shape (..., 4) in (x, y, z, w), got {quat.shape}')
     x, y, z, w = quat[..., 0], quat[..., 1], quat[..., 2], quat[..., 3]

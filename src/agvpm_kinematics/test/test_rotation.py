@@ -77,3 +77,21 @@ def test_skew_and_quaternion_checks():
         normalize_quat(np.zeros(4))
     with pytest.raises(ValueError, match=r'\(\.\.\., 4\)'):
         quat_to_matrix(np.zeros(3))
+
+
+def test_one_quaternion_on_floats_equals_the_batch_bit_for_bit():
+    """normalize_quat and quat_to_matrix take a float path for a single quaternion (the
+    controller's case); it gives the batch's results exactly."""
+    rng = np.random.default_rng(12)
+    quats = rng.normal(size=(1000, 4)) * rng.uniform(0.1, 10.0, (1000, 1))
+    unit = normalize_quat(quats)
+    mats = quat_to_matrix(unit)
+    for k in range(len(quats)):
+        one = normalize_quat(quats[k])
+        assert one.shape == (4,) and one.tobytes() == unit[k].tobytes()
+        m = quat_to_matrix(one)
+        assert m.shape == (3, 3) and m.tobytes() == mats[k].tobytes()
+    with pytest.raises(ValueError, match='zero'):
+        normalize_quat(np.zeros(4))
+    with pytest.raises(ValueError, match='zero'):
+        normalize_quat(np.zeros((2, 4)))
