@@ -120,8 +120,9 @@ class ChainOutputs:
 
     def all_finite(self) -> bool:
         """True when every published number is finite."""
-        return bool(np.isfinite(np.concatenate(
-            [np.ravel(getattr(self, name)) for name in _ARRAY_FIELDS])).all())
+        isfinite = math.isfinite   # on floats: ~100 numbers, 19 arrays, one command
+        return all(all(map(isfinite, np.asarray(getattr(self, name)).ravel().tolist()))
+                   for name in _ARRAY_FIELDS)
 
     def warning(self, config: SuiteConfig, fraction: float = 0.9) -> tuple[str, str] | None:
         """``(code, reason)`` when a margin is small (above ``fraction`` of a limit)."""

@@ -647,3 +647,17 @@ def test_without_odometry_the_base_starts_at_the_command_and_stale_headings_refu
         h.sup.odometry(i, h.sup.odom_b[i], np.zeros(3), 1.0)
     h.send(1.01, command(traj, 210))
     assert h.sup.code == 'start_unknown' and not h.samples
+
+
+@pytest.mark.parametrize('bad', [math.nan, math.inf, -math.inf])
+def test_all_finite_finds_one_bad_number_in_any_published_field(bad):
+    ref = _chain_outputs(paper_maneuver_1(CONFIG.chain.mechanism, rate_hz=10.0))[20]
+    assert ref.all_finite()
+    names = [f.name for f in dataclasses.fields(ChainOutputs)
+             if f.name not in ('flags', 'workspace_problem')]
+    assert len(names) == 19
+    for name in names:
+        for index in (0, -1):       # the first and the last number of the field
+            value = np.array(getattr(ref, name), dtype=float)
+            value.reshape(-1)[index] = bad
+            assert not dataclasses.replace(ref, **{name: value}).all_finite(), (name, index)
