@@ -13,6 +13,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 SCRIPT = '''
 import sys, time
 from rclpy.node import Node
@@ -57,9 +59,12 @@ import sys, time
 from rclpy.node import Node
 from agvpm_agv.nodes import common
 
+from std_msgs.msg import Float64
+
 class Busy(Node):
     def __init__(self):
         super().__init__('busy_node')
+        self.pub = self.create_publisher(Float64, 'busy', 10)
         self.create_timer(0.01, self.on_timer)
         print('ready', flush=True)
 
@@ -67,6 +72,7 @@ class Busy(Node):
         end = time.perf_counter() + 0.008   # inside the callback most of the time
         while time.perf_counter() < end:
             pass
+        self.pub.publish(Float64(data=end))  # fails once the context is shut down
 
 sys.exit(common.run_node(Busy, 'busy_node', sys.argv))
 '''
@@ -86,8 +92,9 @@ sys.exit(common.run_node(SlowStart, 'slow_start_node', sys.argv))
 '''
 
 
-def _interrupt(script: str, after: float) -> tuple[int, float, str]:
-    """Run script as the launcher does (own session, so SIGINT is not ignored), SIGINT it
+def _interrupt(script: str, after: float, signum: int = signal.SIGINT
+               ) -> tuple[int, float, str]:
+    """Run script as the launcher does (own session, so SIGINT is not ignored), signal it
     ``after`` s after it printed 'ready'; (exit status, seconds to end, output)."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(100 + os.getpid() % 100),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
@@ -98,7 +105,7 @@ def _interrupt(script: str, after: float) -> tuple[int, float, str]:
         assert proc.stdout is not None and proc.stdout.readline().strip() == 'ready'
         time.sleep(after)
         start = time.monotonic()
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signum)
         out, _ = proc.communicate(timeout=30.0)
         return proc.returncode, time.monotonic() - start, out
     finally:
@@ -106,17 +113,20 @@ def _interrupt(script: str, after: float) -> tuple[int, float, str]:
             proc.kill()
 
 
-def test_ctrl_c_in_a_busy_callback_ends_the_node_quietly() -> None:
-    """SIGINT while a callback runs: no KeyboardInterrupt inside it (the EventsExecutor logged
-    that as FATAL with a traceback, at the end of normal runs), exit 0, promptly."""
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
+def test_a_stop_signal_in_a_busy_callback_ends_the_node_quietly(signum) -> None:
+    """SIGINT or SIGTERM while a callback runs: no KeyboardInterrupt inside it, no callback
+    that publishes into a context already shut down (the EventsExecutor logged both as FATAL
+    with a traceback, at the end of normal runs), exit 0, promptly."""
     for _ in range(3):
-        status, took, out = _interrupt(BUSY, 1.0)
+        status, took, out = _interrupt(BUSY, 1.0, signum)
         assert status == 0, out
         assert 'FATAL' not in out and 'Exception in' not in out and 'Traceback' not in out, out
         assert took < 3.0, took
 
 
-def test_ctrl_c_while_the_node_is_built_still_ends_it() -> None:
-    status, took, out = _interrupt(SLOW_START, 0.5)
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
+def test_a_stop_signal_while_the_node_is_built_still_ends_it(signum) -> None:
+    status, took, out = _interrupt(SLOW_START, 0.5, signum)
     assert status == 0, out
     assert took < 3.0, took

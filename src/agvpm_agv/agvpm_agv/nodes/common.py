@@ -25,6 +25,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 
 def field_descriptions(cls: type) -> dict[str, str]:
@@ -122,21 +123,26 @@ def make_executor(kind: str | None = None) -> Executor:
 CLEANUP_TIMEOUT = 5.0
 
 
-_spinning = False
-_interrupted = False
+#: where run_node is: 'start' (building the node), 'spin', 'stop' (destroying it)
+_phase = 'start'
+_stop_requested = False
 
 
-def _on_sigint(signum: int, frame: Any) -> None:
-    """Python's SIGINT handler (rclpy's own, in C, calls it after its own work). While the
-    node spins it only ends the spin loop (after the callback running now): raising
-    KeyboardInterrupt, as Python's default handler does, lands in whichever callback runs
-    then, and the EventsExecutor logs that as a FATAL error with a traceback (seen at the
-    end of normal runs, two processes in four). Before the spin loop it raises as the
-    default handler does."""
-    global _interrupted
-    if not _spinning:
+def _on_stop_signal(signum: int, frame: Any) -> None:
+    """SIGINT and SIGTERM of a node process (rclpy installs no handler of its own here).
+
+    While the node spins, the signal only ends the spin loop after the callback running now;
+    the node is destroyed and the context shut down after that, so no callback runs into an
+    invalid context. (With rclpy's handlers the context went down under a running callback,
+    whose next publish failed, and Python's KeyboardInterrupt landed in whichever callback
+    ran next: the EventsExecutor logged either as FATAL with a traceback, at the end of
+    normal runs.) While the node is being built the signal ends it as Ctrl-C does; while it
+    is destroyed, the signal is ignored (the cleanup watchdog bounds that phase).
+    """
+    global _stop_requested
+    if _phase == 'start':
         raise KeyboardInterrupt
-    _interrupted = True
+    _stop_requested = True
 
 
 def run_node(factory: Callable[[], Node], name: str, args: list[str] | None = None) -> int:
@@ -145,21 +151,23 @@ def run_node(factory: Callable[[], Node], name: str, args: list[str] | None = No
     The node spins in :func:`make_executor`'s executor. A ``ValueError`` from the node's
     constructor (bad parameters) is printed as one line and gives exit status 2, not a
     traceback. A shutdown that arrives while the node is still being built (SIGINT/SIGTERM
-    during start-up) ends quietly with status 0.
+    during start-up) ends quietly with status 0. SIGINT and SIGTERM are handled here
+    (:func:`_on_stop_signal`), not by rclpy.
     """
-    global _spinning, _interrupted
-    signal.signal(signal.SIGINT, _on_sigint)    # before rclpy.init: rclpy's calls it
-    _interrupted = False
-    rclpy.init(args=args)
+    global _phase, _stop_requested
+    _phase, _stop_requested = 'start', False
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _on_stop_signal)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
         executor = make_executor()
         node = factory()
         executor.add_node(node)
         # spin_once in a Python loop, not spin(): the EventsExecutor's spin() runs in C++
-        # and does not return when the signal handler shuts the context down
-        _spinning = True
-        while rclpy.ok() and not _interrupted:
+        # and returns only at shutdown; a stop signal is seen within the timeout
+        _phase = 'spin'
+        while rclpy.ok() and not _stop_requested:
             executor.spin_once(timeout_sec=0.2)
     except ValueError as exc:
         print(f'{name}: {exc}', file=sys.stderr)
@@ -167,12 +175,12 @@ def run_node(factory: Callable[[], Node], name: str, args: list[str] | None = No
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (RCLError, RuntimeError):
-        # a callback that was running when Ctrl-C shut the context down fails on its next
-        # rcl call; that is the shutdown, not an error
+        # the context shut down from elsewhere under a running callback; that is the
+        # shutdown, not an error
         if rclpy.ok():
             raise
     finally:
-        _spinning = False
+        _phase = 'stop'
         # (no executor.shutdown(): the EventsExecutor's blocks once the context is down)
         # Destroying the node, or the executor as the interpreter ends, can hang spinning a
         # core (seen: drivers left behind at 60-75 % of a core for an hour after their
