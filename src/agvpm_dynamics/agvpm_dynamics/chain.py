@@ -474,9 +474,10 @@ class ChainStepper:
         Run each step as three calls of compiled code (numba, ``_chain_compiled``) instead
         of the component code on Python floats: the same components compiled, the same
         results bit for bit (a NaN may differ in sign), about twice as fast: median
-        ~45-65 us per step against ~95-150 us (``bench/bench_chain.py``). Costs the
-        import of numba (~0.5 s) and, in a fresh or edited checkout, the first compile
-        (~10-30 s; cached in ``__pycache__`` afterwards), both in this constructor; so a
+        ~45-68 us per step against ~95-157 us (``bench/bench_chain.py``). Costs the
+        import of numba (~0.5 s, ~110 MiB of memory) and, in a fresh or edited checkout,
+        the first compile (~20-40 s; cached afterwards, see
+        :func:`agvpm_kinematics.compiled.cache_dir`), both in this constructor; so a
         process that must answer at once after start-up either warms the cache beforehand
         (``make setup`` does) or stays on the float path. ValueError if numba is not
         available (see :func:`agvpm_kinematics.compiled.available`).
