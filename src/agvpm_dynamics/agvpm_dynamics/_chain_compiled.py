@@ -20,20 +20,14 @@ from numba import njit
 
 from agvpm_agv import dynamics as agv_dynamics
 from agvpm_agv import kinematics as agv_kinematics
-from agvpm_kinematics import ik
+from agvpm_kinematics._ik_compiled import leg_core
 from agvpm_kinematics.compiled import OPTIONS, compile_functions
 
-from . import platform
+from ._platform_compiled import _cores as _pl
 
-_ik = compile_functions(ik, ('_bad_float', '_core_ball_top', '_core_ball_bottom'),
-                        inline='always')
-_core_ball_top, _core_ball_bottom, _bad_float = (
-    _ik['_core_ball_top'], _ik['_core_ball_bottom'], _ik['_bad_float'])
-_pl = compile_functions(platform, ('_cross', '_mat_vec', '_mat_t_vec', '_wrench_core',
-                                   '_one_leg', '_legs_core', '_leg_outputs', '_recip_float',
-                                   '_sqrt_float'), inline='always')
-_wrench_core, _legs_core, _leg_outputs = (
-    _pl['_wrench_core'], _pl['_legs_core'], _pl['_leg_outputs'])
+_wrench_core, _legs_core, _leg_inputs, _leg_outputs = (
+    _pl['_wrench_core'], _pl['_legs_core'], _pl['_leg_inputs'], _pl['_leg_outputs'])
+# the float path's reciprocal and square root (not the batch path's): its results
 _recip_float, _sqrt_float = _pl['_recip_float'], _pl['_sqrt_float']
 _agv = compile_functions(agv_kinematics, ('_steer_one', '_drive_one'), inline='always')
 _steer_one, _drive_one = _agv['_steer_one'], _agv['_drive_one']
@@ -49,11 +43,6 @@ _BD, _BDD, _BDDD = 63, 72, 81
 
 
 @njit(inline='always', **OPTIONS)
-def _sqrt(x: float) -> float:
-    return np.sqrt(x)   # NaN below zero (error_model 'numpy'), as math.sqrt never sees
-
-
-@njit(inline='always', **OPTIONS)
 def _hypot(x: float, y: float) -> float:
     return np.hypot(x, y)
 
@@ -61,19 +50,6 @@ def _hypot(x: float, y: float) -> float:
 @njit(inline='always', **OPTIONS)
 def _rint(x: float) -> float:
     return np.rint(x)
-
-
-@njit(inline='always', **OPTIONS)
-def _core(ball_top: bool, has_height: bool, leg: Any, q: Any, R: Any, rates: Any,
-          tol2: float) -> Any:
-    # p_z None where the mechanism has no heights, as on the other paths
-    if ball_top and has_height:
-        return _core_ball_top(leg, leg[4], q, R, rates, tol2, _sqrt, _bad_float)
-    if ball_top:
-        return _core_ball_top(leg, None, q, R, rates, tol2, _sqrt, _bad_float)
-    if has_height:
-        return _core_ball_bottom(leg, leg[4], q, R, rates, tol2, _sqrt, _bad_float)
-    return _core_ball_bottom(leg, None, q, R, rates, tol2, _sqrt, _bad_float)
 
 
 @njit(inline='always', **OPTIONS)
@@ -109,9 +85,9 @@ def platform_step(ball_top: bool, has_height: bool, legs: Any, q: Any, R: Any, r
     vec = np.empty(90)
     sca = np.empty(18)
     reach = np.empty(3, dtype=np.bool_)
-    res0 = _core(ball_top, has_height, legs[0], q, R, rates, tol2)
-    res1 = _core(ball_top, has_height, legs[1], q, R, rates, tol2)
-    res2 = _core(ball_top, has_height, legs[2], q, R, rates, tol2)
+    res0 = leg_core(ball_top, has_height, legs[0], q, R, rates, tol2)
+    res1 = leg_core(ball_top, has_height, legs[1], q, R, rates, tol2)
+    res2 = leg_core(ball_top, has_height, legs[2], q, R, rates, tol2)
     _store_leg(vec, sca, reach, 0, res0)
     _store_leg(vec, sca, reach, 1, res1)
     _store_leg(vec, sca, reach, 2, res2)
@@ -120,13 +96,8 @@ def platform_step(ball_top: bool, has_height: bool, legs: Any, q: Any, R: Any, r
     x = (res0[5], res1[5], res2[5])
     y = (res0[6], res1[6], res2[6])
     force, moment = _wrench_core(mass, gravity, inertia, R, rates[1], rates[3], rates[2])
-    if ball_top:
-        levers = p
-    else:   # platform._leg_inputs: p_abs - r
-        levers = ((p[0][0] - r[0][0], p[0][1] - r[0][1], p[0][2] - r[0][2]),
-                  (p[1][0] - r[1][0], p[1][1] - r[1][1], p[1][2] - r[1][2]),
-                  (p[2][0] - r[2][0], p[2][1] - r[2][1], p[2][2] - r[2][2]))
-    f, cond = _legs_core(levers, y, force, moment, l2, _recip_float, _sqrt_float)
+    f, cond = _legs_core(_leg_inputs(ball_top, p, r), y, force, moment, l2, _recip_float,
+                         _sqrt_float)
     condition = cond if cond == cond else np.inf
     out = np.zeros(49)
     flags = np.empty(8, dtype=np.bool_)

@@ -17,11 +17,16 @@ from agvpm_kinematics.compiled import OPTIONS, compile_functions
 
 from . import platform
 
-_cores = compile_functions(platform, ('_cross', '_mat_vec', '_mat_t_vec', '_wrench_core',
-                                      '_one_leg', '_legs_core'), inline='always')
+# (the float-path helpers _recip_float, _sqrt_float are compiled for the one-sample chain,
+# agvpm_dynamics._chain_compiled, which takes its cores from here)
+_cores = compile_functions(platform, ('_cross', '_sub', '_mat_vec', '_mat_t_vec',
+                                      '_wrench_core', '_one_leg', '_legs_core', '_leg_inputs',
+                                      '_leg_outputs', '_recip_float', '_sqrt_float'),
+                           inline='always')
 _wrench_core = _cores['_wrench_core']
 _legs_core = _cores['_legs_core']
-_cross = _cores['_cross']
+_leg_inputs = _cores['_leg_inputs']
+_leg_outputs = _cores['_leg_outputs']
 
 
 @njit(inline='always', **OPTIONS)
@@ -54,26 +59,18 @@ def leg_forces_loop(ball_top: bool, l2: float, mass: float, gravity: Any, inerti
             mass, gravity, inertia, Rs, (omega[s, 0], omega[s, 1], omega[s, 2]),
             (omega_dot[s, 0], omega_dot[s, 1], omega_dot[s, 2]),
             (q_ddot[s, 0], q_ddot[s, 1], q_ddot[s, 2]))
-        p0, p1, p2 = _leg(p_abs, s, 0), _leg(p_abs, s, 1), _leg(p_abs, s, 2)
-        r0, r1, r2 = _leg(r, s, 0), _leg(r, s, 1), _leg(r, s, 2)
-        if ball_top:
-            levers = (p0, p1, p2)
-        else:   # _leg_inputs: p_abs - r
-            levers = ((p0[0] - r0[0], p0[1] - r0[1], p0[2] - r0[2]),
-                      (p1[0] - r1[0], p1[1] - r1[1], p1[2] - r1[2]),
-                      (p2[0] - r2[0], p2[1] - r2[1], p2[2] - r2[2]))
-        f, condition[s] = _legs_core(levers, (_leg(y, s, 0), _leg(y, s, 1), _leg(y, s, 2)),
+        ps = (_leg(p_abs, s, 0), _leg(p_abs, s, 1), _leg(p_abs, s, 2))
+        rs = (_leg(r, s, 0), _leg(r, s, 1), _leg(r, s, 2))
+        f, condition[s] = _legs_core(_leg_inputs(ball_top, ps, rs),
+                                     (_leg(y, s, 0), _leg(y, s, 1), _leg(y, s, 2)),
                                      wrench_f, wrench_m, l2, _recip, _sqrt)
-        rs = (r0, r1, r2)
         for i in range(3):
-            fi, ri = f[i], rs[i]
-            mom = _cross(fi, ri)  # -r x f
+            fi = f[i]
+            # (mu is inf at lift-off here already; the caller sets that for both paths)
+            mom, axial[i, s], transverse[i, s], _, mu[i, s] = _leg_outputs(
+                fi, rs[i], _leg(x, s, i), _sqrt)
             for k in range(3):
                 force[k, i, s] = fi[k]
                 force_on_agv[k, i, s] = -fi[k]
                 moment[k, i, s] = mom[k]
-            axial[i, s] = (fi[0] * ri[0] + fi[1] * ri[1] + fi[2] * ri[2]) / np.sqrt(
-                ri[0] * ri[0] + ri[1] * ri[1] + ri[2] * ri[2])
-            transverse[i, s] = fi[0] * x[s, i, 0] + fi[1] * x[s, i, 1] + fi[2] * x[s, i, 2]
             normal[i, s] = fi[2]
-            mu[i, s] = np.sqrt(fi[0] * fi[0] + fi[1] * fi[1]) / fi[2]

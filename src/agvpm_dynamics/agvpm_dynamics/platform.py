@@ -411,8 +411,12 @@ def _constants(mech: MechanismLike, params: PlatformParams
     return out
 
 
-def _leg_inputs(ball_top: bool, p_abs: list[Vec], r: list[Vec]) -> list[Vec]:
-    return p_abs if ball_top else [_sub(p_abs[i], r[i]) for i in range(3)]
+def _leg_inputs(ball_top: bool, p_abs: Sequence[Vec], r: Sequence[Vec]) -> Sequence[Vec]:
+    """The levers of the leg forces about the mass centre: ``p_abs`` (ball_top) or
+    ``p_abs - r`` (ball_bottom), per leg. Floats, arrays and compiled (a tuple)."""
+    if ball_top:
+        return p_abs
+    return (_sub(p_abs[0], r[0]), _sub(p_abs[1], r[1]), _sub(p_abs[2], r[2]))
 
 
 def _leg_outputs(f: Vec, r: Vec, x: Vec, sqrt: Callable[[Any], Any]

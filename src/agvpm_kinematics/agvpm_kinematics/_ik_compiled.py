@@ -29,6 +29,22 @@ def _sqrt(x: float) -> float:
     return np.sqrt(x)  # NaN below zero (error_model 'numpy'), as np.sqrt on arrays
 
 
+@njit(inline='always', **OPTIONS)
+def leg_core(ball_top: bool, has_height: bool, leg: Any, q: Any, R: Any, rates: Any,
+             tol2: float) -> Any:
+    """The layout core of one leg (``leg``: ``(l, 1/l, p_x, p_y, p_z, sin a, cos a)``); also
+    used by the compiled one-sample chain (agvpm_dynamics._chain_compiled)."""
+    # p_z None where the mechanism has no heights: the cores then skip those terms, as on
+    # the other paths (an argument that is None is resolved when compiling)
+    if ball_top and has_height:
+        return _core_ball_top(leg, leg[4], q, R, rates, tol2, _sqrt, _bad_float)
+    if ball_top:
+        return _core_ball_top(leg, None, q, R, rates, tol2, _sqrt, _bad_float)
+    if has_height:
+        return _core_ball_bottom(leg, leg[4], q, R, rates, tol2, _sqrt, _bad_float)
+    return _core_ball_bottom(leg, None, q, R, rates, tol2, _sqrt, _bad_float)
+
+
 @njit(inline='always', **OPTIONS)  # no call: arrays passed to a call are refcounted
 def _put(block: Any, row: int, leg: int, s: int, v: Any) -> None:
     """Vector ``v`` of one leg into component-major rows ``row + 3 k + leg`` (none if < 0)."""
@@ -86,16 +102,7 @@ def _sample(ball_top: bool, has_height: bool, legs: Any, q: Any, R: Any, q_dot: 
     for i in range(3):
         leg = (legs[i, 0], legs[i, 1], legs[i, 2], legs[i, 3], legs[i, 4], legs[i, 5],
                legs[i, 6])
-        # p_z None where the mechanism has no heights: the cores then skip those terms, as
-        # on the other paths (an argument that is None is resolved when compiling)
-        if ball_top and has_height:
-            res = _core_ball_top(leg, leg[4], qs, Rs, rs, tol2, _sqrt, _bad_float)
-        elif ball_top:
-            res = _core_ball_top(leg, None, qs, Rs, rs, tol2, _sqrt, _bad_float)
-        elif has_height:
-            res = _core_ball_bottom(leg, leg[4], qs, Rs, rs, tol2, _sqrt, _bad_float)
-        else:
-            res = _core_ball_bottom(leg, None, qs, Rs, rs, tol2, _sqrt, _bad_float)
+        res = leg_core(ball_top, has_height, leg, qs, Rs, rs, tol2)
         reachable[i, s] = res[0]
         _put(block, vec_rows[0], i, s, res[1])
         _put(block, vec_rows[1], i, s, res[2])
