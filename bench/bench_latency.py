@@ -131,7 +131,7 @@ def profile_controller(n: int, rate: float = 1000.0, params: str | None = None
         (safety.Supervisor, 'command', '  supervisor (decisions and chain)'),
         (chain.ChainStepper, 'step', '    library chain step'),
         (safety, 'assess', '    assess'),
-        (safety, 'fork', '    fork (snapshot of the chain state)'),
+        (chain.ChainStepper, 'copy', '    copy of the chain state (trial steps)'),
         (safety.ChainOutputs, 'all_finite', '    all_finite'),
         (safety.SetpointLimiter, 'problem', '    limiter check'),
         (ctl.Controller, '_output', '  outputs (messages and publishing)'),

@@ -2,8 +2,9 @@
 
 :func:`solve` runs the library chain for one :class:`~agvpm_bringup.governor.PlatformMotion`
 and flattens the result into :class:`ChainOutputs` (per-AGV arrays, batch of one).
-:func:`fork` copies a streaming chain so that a sample can be tried without advancing the
-real one (a refused sample must leave no trace in the steer history).
+A sample is tried on a copy of the streaming chain (:meth:`ChainStepper.copy
+<agvpm_dynamics.chain.ChainStepper.copy>`), so that a refused sample leaves no trace in the
+steer history of the real one.
 :func:`assess` says why a sample must not be executed (the first violated limit, as a code
 and a sentence), :meth:`ChainOutputs.warning` when a margin is small.
 
@@ -141,16 +142,6 @@ class ChainOutputs:
 #: the array fields of :class:`ChainOutputs` (everything published)
 _ARRAY_FIELDS = tuple(f.name for f in dataclasses.fields(ChainOutputs)
                       if f.name not in ('flags', 'workspace_problem'))
-
-
-def fork(stepper: ChainStepper) -> ChainStepper:
-    """An independent copy of a streaming chain (its steer history), sharing the config.
-
-    Made from the stepper's immutable :meth:`~agvpm_dynamics.chain.ChainStepper.state`
-    snapshot (:meth:`~agvpm_dynamics.chain.ChainStepper.copy`), not by a deep copy (a few
-    microseconds instead of about 30).
-    """
-    return stepper.copy()
 
 
 def solve(stepper: ChainStepper, m: PlatformMotion, workspace: WorkspaceLimits) -> ChainOutputs:
@@ -921,7 +912,7 @@ class Supervisor:
             problem = check_command(self.config, cmd, self.chain().heading)
             if problem is not None:
                 return self._refuse(*problem)
-        trial = fork(self.chain())
+        trial = self.chain().copy()
         out = solve(trial, motion, self.config.workspace)
         problem = assess(out, self.config, actuators=track)
         if problem is None and track:
@@ -932,7 +923,7 @@ class Supervisor:
                 motion = gov.fallback()
                 assert motion is not None
                 track = False
-                trial = fork(self.chain())
+                trial = self.chain().copy()
                 out = solve(trial, motion, self.config.workspace)
                 problem = assess(out, self.config, actuators=False)
         if problem is not None:
@@ -1004,14 +995,14 @@ class Supervisor:
             return _NOTHING
         if motion is None:
             return _NOTHING
-        trial = fork(self.chain())
+        trial = self.chain().copy()
         out = solve(trial, motion, self.config.workspace)
         if assess(out, self.config, actuators=False) is not None:
             frozen = gov.freeze(motion.t)
             if frozen is None:
                 return _NOTHING
             motion = frozen
-            trial = fork(self.chain())
+            trial = self.chain().copy()
             out = solve(trial, motion, self.config.workspace)
             problem = assess(out, self.config, actuators=False)
             if problem is not None:

@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from agvpm_bringup.config import SuiteConfig, default_params_file
 from agvpm_bringup.governor import Mode, PlatformMotion
 from agvpm_bringup.safety import (ChainOutputs, SetpointLimiter, SetpointLimits, SetpointMode,
-                                  State, Supervisor, WheelState, assess, fork, measured_pose,
+                                  State, Supervisor, WheelState, assess, measured_pose,
                                   solve)
 from agvpm_dynamics.chain import solve_trajectory
 from agvpm_kinematics import paper_maneuver_1, paper_maneuver_2, platform_ik
@@ -163,7 +163,7 @@ def test_fork_leaves_the_chain_untouched() -> None:
         m = PlatformMotion(float(traj.t[k]), traj.q[k], traj.R[k], traj.q_dot[k],
                            traj.omega[k], traj.q_ddot[k], traj.omega_dot[k])
         if k % 7 == 3:  # try a wild sample on a fork, as the controller does
-            solve(fork(a), dataclasses.replace(wild, t=m.t + 1e-3), CONFIG.workspace)
+            solve(a.copy(), dataclasses.replace(wild, t=m.t + 1e-3), CONFIG.workspace)
         out_a, out_b = solve(a, m, CONFIG.workspace), solve(b, m, CONFIG.workspace)
         assert np.array_equal(out_a.steer_angle, out_b.steer_angle)
         assert np.array_equal(out_a.steer_acceleration, out_b.steer_acceleration)
