@@ -4,6 +4,8 @@ and rclpy serializes what it read to as many bytes."""
 
 from __future__ import annotations
 
+import struct
+
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
@@ -143,3 +145,117 @@ def test_unpacker_of_selected_fields() -> None:
         Unpacker(PlatformCommand, ['pose.position.z', 'header.stamp.sec'])
     with pytest.raises(ValueError, match='no numeric fields'):
         Unpacker(PlatformCommand, ['header.frame_id'])
+
+
+# -- fixed-size arrays, constants, odometry and joint states --------------------------------
+
+def test_arrays_of_primitives_are_leaves_packed_and_read_as_rclpy_does() -> None:
+    from nav_msgs.msg import Odometry
+    rng = np.random.default_rng(3)
+    for frame_id, child in (('', ''), ('world', 'agv1/base_link'), ('w' * 13, 'c' * 301)):
+        packer = Packer(Odometry, {'header.frame_id': frame_id, 'child_frame_id': child})
+        assert 'pose.covariance[35]' in packer.fields and 'twist.covariance[0]' in packer.fields
+        assert len(packer.fields) == 2 + 7 + 36 + 6 + 36
+        unpacker = Unpacker(Odometry)
+        assert unpacker.fields == packer.fields
+        for _ in range(20):
+            values = [int(rng.integers(0, 2**31 - 1)), int(rng.integers(0, 10**9))] + [
+                float(rng.normal() * 10.0 ** rng.integers(-8, 8))
+                for _ in packer.fields[2:]]
+            data = packer.pack(values)
+            msg = deserialize_message(data, Odometry)
+            assert (msg.header.frame_id, msg.child_frame_id) == (frame_id, child)
+            assert list(msg.pose.covariance) == values[9:45]
+            assert list(msg.twist.covariance) == values[51:]
+            assert msg.twist.twist.angular.z == values[50]
+            ref = serialize_message(msg)
+            assert len(ref) == len(data)
+            assert unpacker.unpack(ref) == tuple(values)
+            assert unpacker.unpack(ref[:-1]) is None
+
+
+def test_the_driver_odometry_is_what_the_readers_expect() -> None:
+    from agvpm_agv.nodes.wire import ODOMETRY_READ, odometry_packer, odometry_unpacker
+    from nav_msgs.msg import Odometry
+    packer = odometry_packer('agv2/base_link')
+    assert packer.fields == ('header.stamp.sec', 'header.stamp.nanosec',
+                             'pose.pose.position.x', 'pose.pose.position.y',
+                             'twist.twist.linear.x', 'twist.twist.linear.y')
+    data = packer.pack((17, 999_999_999, 1.25, -0.5, 0.3, -0.75))
+    msg = deserialize_message(data, Odometry)
+    assert msg.header.frame_id == 'world' and msg.child_frame_id == 'agv2/base_link'
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (17, 999_999_999)
+    p, o, v = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
+    assert (p.x, p.y, p.z) == (1.25, -0.5, 0.0)
+    assert (o.x, o.y, o.z, o.w) == (0.0, 0.0, 0.0, 1.0)
+    assert (v.linear.x, v.linear.y, v.linear.z) == (0.3, -0.75, 0.0)
+    assert (v.angular.x, v.angular.y, v.angular.z) == (0.0, 0.0, 0.0)
+    assert not any(msg.pose.covariance) and not any(msg.twist.covariance)
+    assert odometry_unpacker().fields == ODOMETRY_READ
+    assert odometry_unpacker().unpack(data) == (17, 999_999_999, 1.25, -0.5, 0.0, 0.3,
+                                                -0.75, 0.0)
+
+
+def test_packer_constants_and_selected_fields() -> None:
+    from nav_msgs.msg import Odometry
+    strings = {'header.frame_id': 'world', 'child_frame_id': 'x'}
+    packer = Packer(Odometry, strings, constants={'pose.covariance[7]': 2.5},
+                    fields=('header.stamp.sec', 'pose.pose.orientation.w'))
+    msg = deserialize_message(packer.pack((5, 0.5)), Odometry)
+    assert msg.header.stamp.sec == 5 and msg.pose.pose.orientation.w == 0.5
+    assert msg.pose.covariance[7] == 2.5 and sum(msg.pose.covariance) == 2.5
+    with pytest.raises(ValueError, match='no numeric fields'):
+        Packer(Odometry, strings, fields=('pose.covariance[36]',))
+    with pytest.raises(ValueError, match='both constant and packed'):
+        Packer(Odometry, strings, constants={'header.stamp.sec': 1},
+               fields=('header.stamp.sec',))
+    with pytest.raises(ValueError, match='wire order'):
+        Packer(Odometry, strings, fields=('pose.pose.position.x', 'header.stamp.sec'))
+
+
+@pytest.mark.parametrize('frame_id', ['', 'base', 'x' * 257])
+def test_joint_states_packed_and_read_as_rclpy_does(frame_id: str) -> None:
+    from agvpm_agv.nodes.wire import JointStatePacker, read_joint_state
+    from sensor_msgs.msg import JointState
+    rng = np.random.default_rng(len(frame_id))
+    for names in ([], ['a'], ['agv1_steer', 'agv1_drive'], ['ab', 'cde', 'f' * 9, '']):
+        packer = JointStatePacker(names, frame_id)
+        n = len(names)
+        for _ in range(10):
+            sec, nsec = int(rng.integers(0, 2**31 - 1)), int(rng.integers(0, 10**9))
+            pos, vel, eff = (rng.normal(size=n).tolist() for _ in range(3))
+            data = packer.pack(sec, nsec, pos, vel, eff)
+            msg = deserialize_message(data, JointState)
+            assert msg.header.frame_id == frame_id and msg.name == names
+            assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (sec, nsec)
+            assert (list(msg.position), list(msg.velocity), list(msg.effort)) == \
+                (pos, vel, eff)
+            ref = serialize_message(msg)
+            if n:   # Fast CDR pads a message with empty sequences beyond its content
+                assert len(ref) == len(data)
+            assert read_joint_state(ref) == (sec, nsec, names, pos, vel, eff)
+            assert read_joint_state(data) == (sec, nsec, names, pos, vel, eff)
+    with pytest.raises(ValueError, match='2 positions'):
+        JointStatePacker(['a', 'b']).pack(0, 0, [1.0], [1.0], [1.0])
+
+
+def test_joint_state_reader_refuses_garbage() -> None:
+    from agvpm_agv.nodes.wire import JointStatePacker, read_joint_state
+    from sensor_msgs.msg import JointState
+    msg = JointState()
+    msg.name = ['agv1_steer', 'agv1_drive']
+    msg.position, msg.velocity, msg.effort = [1.0, 2.0], [3.0, 4.0], [5.0, 6.0]
+    data = JointStatePacker(msg.name).pack(0, 0, msg.position, msg.velocity, msg.effort)
+    for cut in range(len(data)):       # every truncation
+        assert read_joint_state(data[:cut]) is None, cut
+    assert read_joint_state(b'\x00\x00\x00\x00' + data[4:]) is None   # big endian
+    body = bytearray(data)
+    body[20:24] = (2**31).to_bytes(4, 'little')                  # absurd name count
+    assert read_joint_state(bytes(body)) is None
+    ser = bytearray(serialize_message(msg))
+    first = ser.index(struct.pack('<d', 1.0))
+    # the position count: just before, or 4 bytes of padding before
+    at = first - 4 if ser[first - 4:first] == (2).to_bytes(4, 'little') else first - 8
+    assert ser[at:at + 4] == (2).to_bytes(4, 'little')
+    ser[at:at + 4] = (1000).to_bytes(4, 'little')                # positions beyond the end
+    assert read_joint_state(bytes(ser)) is None

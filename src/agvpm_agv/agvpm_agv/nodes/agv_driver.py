@@ -17,6 +17,7 @@ The callbacks only keep the newest setpoint and leg load, read from the serializ
 (``raw`` subscriptions, :mod:`agvpm_agv.nodes.wire`: no rclpy message is made); the control
 loop (``control_rate_hz``) commands the hardware from them, with position feedback, and
 steps it. At 1 kHz setpoints this keeps a driver's work per message to a few microseconds.
+The odometry and joint states are published as bytes too (:mod:`agvpm_agv.nodes.wire`).
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ from sensor_msgs.msg import JointState
 
 from agvpm_agv.nodes.common import declare_dataclass, run_node
 from agvpm_agv.params import AgvLimits, AgvParams
-from agvpm_agv.nodes.wire import Unpacker
+from agvpm_agv.nodes.wire import JointStatePacker, Unpacker, odometry_packer
 from agvpm_agv.sim import AgvHardware, SimulatedAgv
 from agvpm_msgs.msg import AgvSetpoint, LegLoad
 
@@ -122,6 +123,8 @@ class AgvDriver(Node):
         self.last_update = 0.0
         self.deferred = False  # the last tick was late and left the watchdog to this one
         self.prefix = f'agv{self.agv}'
+        self.odom_wire = odometry_packer(f'{self.prefix}/base_link')
+        self.joints_wire = JointStatePacker([f'{self.prefix}_steer', f'{self.prefix}_drive'])
 
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         self.create_subscription(AgvSetpoint, 'setpoint', self.on_setpoint, qos, raw=True)
@@ -230,29 +233,20 @@ class AgvDriver(Node):
             self._publish_state(state)
 
     def _publish_state(self, state: object) -> None:
-        stamp = self.get_clock().now().to_msg()
+        sec, nanosec = divmod(self.get_clock().now().nanoseconds, 1_000_000_000)
         r = self.params.wheel_radius
-        x, y = float(state.x), float(state.y)  # type: ignore[attr-defined]
         steer = float(state.steer_angle)  # type: ignore[attr-defined]
         speed = r * float(state.drive_rate)  # type: ignore[attr-defined]
-        odom = Odometry()
-        odom.header.stamp = stamp
-        odom.header.frame_id = 'world'
-        odom.child_frame_id = f'{self.prefix}/base_link'
-        odom.pose.pose.position.x = x
-        odom.pose.pose.position.y = y
-        odom.pose.pose.orientation.w = 1.0  # the AGV body keeps a fixed orientation
-        # twist in the child frame, which is parallel to world
-        odom.twist.twist.linear.x = speed * math.cos(steer)
-        odom.twist.twist.linear.y = speed * math.sin(steer)
-        self.odom_pub.publish(odom)
-        js = JointState()
-        js.header.stamp = stamp
-        js.name = [f'{self.prefix}_steer', f'{self.prefix}_drive']
-        js.position = [steer, float(state.drive_angle)]  # type: ignore[attr-defined]
-        js.velocity = [float(state.steer_rate), float(state.drive_rate)]  # type: ignore[attr-defined]
-        js.effort = [float(state.steer_torque), float(state.drive_torque)]  # type: ignore[attr-defined]
-        self.joint_pub.publish(js)
+        # Odometry (frame world, child agv<i>/base_link): the AGV body keeps a fixed
+        # orientation; the twist is in the child frame, which is parallel to world
+        self.odom_pub.publish(self.odom_wire.pack((
+            sec, nanosec, float(state.x), float(state.y),  # type: ignore[attr-defined]
+            speed * math.cos(steer), speed * math.sin(steer))))
+        self.joint_pub.publish(self.joints_wire.pack(
+            sec, nanosec,
+            (steer, float(state.drive_angle)),  # type: ignore[attr-defined]
+            (float(state.steer_rate), float(state.drive_rate)),  # type: ignore[attr-defined]
+            (float(state.steer_torque), float(state.drive_torque))))  # type: ignore[attr-defined]
 
     def on_diagnostics(self) -> None:
         status = DiagnosticStatus()

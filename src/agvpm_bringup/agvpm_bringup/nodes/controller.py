@@ -57,6 +57,7 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from agvpm_agv.nodes.common import run_node
+from agvpm_agv.nodes.wire import odometry_unpacker, read_joint_state
 from agvpm_bringup import conversions as conv
 from agvpm_bringup.config import SuiteConfig
 from agvpm_bringup.nodes.markers import marker_array
@@ -66,6 +67,9 @@ from agvpm_bringup.pose_filter import PoseDifferentiator
 from agvpm_bringup.safety import Outcome, Supervisor
 from agvpm_msgs.msg import AgvSetpoint, AgvTorque, LegLoad, MotionBaseStatus, PlatformCommand
 
+
+#: stamp, position and velocity of an /agv<i>/odom (agvpm_agv.nodes.wire.ODOMETRY_READ)
+_ODOMETRY = odometry_unpacker()
 
 #: a tick more than this fraction of driver_timeout after the previous one comes from a
 #: process that was not running; the driver links are judged again LATE_TICKS ticks later
@@ -145,9 +149,10 @@ class Controller(Node):
         self.create_subscription(PoseStamped, '/platform/pose', self.on_pose, command_qos)
         for i in (1, 2, 3):
             self.create_subscription(Odometry, f'/agv{i}/odom',
-                                     lambda msg, k=i - 1: self._on_odom(k, msg), 10)
+                                     lambda data, k=i - 1: self._on_odom(k, data), 10, raw=True)
             self.create_subscription(JointState, f'/agv{i}/joint_states',
-                                     lambda msg, k=i - 1: self._on_joint_state(k, msg), 10)
+                                     lambda data, k=i - 1: self._on_joint_state(k, data), 10,
+                                     raw=True)
         self.create_service(Trigger, '/platform/stop', self.on_stop)
         self.create_service(Trigger, '/platform/resume', self.on_resume)
         self.create_timer(1.0 / self.tick_rate, self.on_tick)
@@ -232,15 +237,25 @@ class Controller(Node):
         if now - self.last_tick > LATE_FRACTION * self.driver_timeout:
             self.starved_until = now + LATE_TICKS / self.tick_rate
 
-    def _on_odom(self, k: int, msg: Odometry) -> None:
+    def _on_odom(self, k: int, data: bytes) -> None:
+        """A serialized ``nav_msgs/Odometry`` of AGV ``k`` (raw subscription)."""
+        values = _ODOMETRY.unpack(data)
+        if values is None:
+            self.get_logger().warn(f'ignoring a malformed /agv{k + 1}/odom message', once=True)
+            return
         # the twist is in the child frame, which is parallel to world (see the driver)
-        self.sup.odometry(k, conv.vec(msg.pose.pose.position), conv.vec(msg.twist.twist.linear),
-                          time.monotonic())
+        self.sup.odometry(k, np.array(values[2:5]), np.array(values[5:8]), time.monotonic())
         self._driver_alive(k)
 
-    def _on_joint_state(self, k: int, msg: JointState) -> None:
-        if msg.position:
-            self.sup.joint_state(k, float(msg.position[0]), time.monotonic())
+    def _on_joint_state(self, k: int, data: bytes) -> None:
+        """A serialized ``sensor_msgs/JointState`` of AGV ``k``: its first position is the
+        steer angle (raw subscription)."""
+        joints = read_joint_state(data)
+        if joints is None:
+            self.get_logger().warn(f'ignoring a malformed /agv{k + 1}/joint_states message',
+                                   once=True)
+        elif joints[3]:
+            self.sup.joint_state(k, joints[3][0], time.monotonic())
 
     def on_stop(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         self._guarded(self.sup.stop)

@@ -23,7 +23,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from agvpm_agv.nodes.common import run_node
-from agvpm_agv.nodes.wire import Unpacker
+from agvpm_agv.nodes.wire import Unpacker, odometry_unpacker
 from agvpm_bringup import conversions as conv
 from agvpm_bringup.closed_loop import CommandHistory, Odometry, PoseTracker
 from agvpm_bringup.nodes.params import declare_suite_parameters, parameter
@@ -39,6 +39,10 @@ _COMMAND = Unpacker(PlatformCommand, ['header.stamp.sec', 'header.stamp.nanosec'
                                       'pose.position.x', 'pose.position.y', 'pose.position.z',
                                       'pose.orientation.x', 'pose.orientation.y',
                                       'pose.orientation.z', 'pose.orientation.w'])
+
+
+#: stamp, position and velocity of an /agv<i>/odom (agvpm_agv.nodes.wire.ODOMETRY_READ)
+_ODOMETRY = odometry_unpacker()
 
 
 class Observer(Node):
@@ -62,17 +66,22 @@ class Observer(Node):
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         for i in range(3):
             self.create_subscription(OdometryMsg, f'/agv{i + 1}/odom',
-                                     lambda msg, k=i: self.on_odom(k, msg), qos)
+                                     lambda data, k=i: self.on_odom(k, data), qos, raw=True)
         self.create_subscription(PlatformCommand, '/platform/command', self.on_command, qos,
                                  raw=True)
         self.realized_pub = self.create_publisher(PoseStamped, '/platform/realized', qos)
         self.error_pub = self.create_publisher(TrackingError, '/platform/tracking_error', qos)
         self.create_timer(1.0 / self.rate, self.on_timer)
 
-    def on_odom(self, k: int, msg: OdometryMsg) -> None:
-        self.odom[k] = Odometry(conv.stamp_to_ns(msg.header.stamp),
-                                conv.vec(msg.pose.pose.position),
-                                conv.vec(msg.twist.twist.linear))
+    def on_odom(self, k: int, data: bytes) -> None:
+        """A serialized ``nav_msgs/Odometry`` of AGV ``k`` (raw subscription; rclpy's
+        message would cost ~40 times as much)."""
+        values = _ODOMETRY.unpack(data)
+        if values is None:
+            self.get_logger().warn(f'ignoring a malformed /agv{k + 1}/odom message', once=True)
+            return
+        self.odom[k] = Odometry(values[0] * 1_000_000_000 + values[1], np.array(values[2:5]),
+                                np.array(values[5:8]))
 
     def on_command(self, data: bytes) -> None:
         """A serialized command (raw subscription): its stamp and pose are kept, converted
