@@ -21,13 +21,14 @@ expected pose (e.g. the previous sample) is needed to recover it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .mechanism import Mechanism
-from .rotation import rotvec_to_matrix
+from .rotation import _SMALL_ANGLE, rotvec_to_matrix
 
 __all__ = ['FKResult', 'forward_kinematics']
 
@@ -71,6 +72,105 @@ def _cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64
     return out
 
 
+def _solve6(a: list[list[float]], rhs: list[float]) -> list[float] | None:
+    """x with a x = rhs (6 x 6, Gaussian elimination with partial pivoting, the inputs
+    are overwritten); None when a pivot is zero or not finite."""
+    n = 6
+    for col in range(n):
+        piv = max(range(col, n), key=lambda r: abs(a[r][col]))
+        big = a[piv][col]
+        if big == 0.0 or not math.isfinite(big):
+            return None
+        if piv != col:
+            a[col], a[piv] = a[piv], a[col]
+            rhs[col], rhs[piv] = rhs[piv], rhs[col]
+        row = a[col]
+        for r in range(col + 1, n):
+            factor = a[r][col] / big
+            if factor != 0.0:
+                target = a[r]
+                for c in range(col + 1, n):
+                    target[c] -= factor * row[c]
+                rhs[r] -= factor * rhs[col]
+    x = [0.0] * n
+    for r in range(n - 1, -1, -1):
+        row = a[r]
+        acc = rhs[r]
+        for c in range(r + 1, n):
+            acc -= row[c] * x[c]
+        x[r] = acc / row[r]
+    return x
+
+
+def _cross3(a: list[float], b: list[float]) -> list[float]:
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _rotvec_matrix3(phi: list[float]) -> list[list[float]]:
+    """:func:`rotvec_to_matrix` of one rotation vector, on floats (the same formula)."""
+    t2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
+    t = math.sqrt(t2)
+    if t < _SMALL_ANGLE:
+        a, b = 1.0 - t2 / 6.0 + t2 * t2 / 120.0, 0.5 - t2 / 24.0 + t2 * t2 / 720.0
+    else:
+        a, b = math.sin(t) / t, (1.0 - math.cos(t)) / (t * t)
+    x, y, z = phi
+    K = [[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]]
+    return [[(1.0 if r == c else 0.0) + a * K[r][c]
+             + b * (K[r][0] * K[0][c] + K[r][1] * K[1][c] + K[r][2] * K[2][c])
+             for c in range(3)] for r in range(3)]
+
+
+def _fk_one(mech: Mechanism, b: list[list[float]], q: list[float], R: list[list[float]],
+            tol: float, max_iter: int) -> FKResult | None:
+    """:func:`forward_kinematics` of one pose on floats (see its Notes); None when the
+    Jacobian is singular at some step (the batch path then takes the pose)."""
+    attach = mech.attach_platform.tolist()
+    axis = mech.joint_axis.tolist()
+    lengths = mech.leg_length.tolist()
+    ball_top = mech.layout == 'ball_top'
+    residual, converged, iterations = math.nan, False, 0
+    for it in range(max_iter + 1):
+        f = [0.0] * 6
+        legs = []
+        for i in range(3):
+            a_i = attach[i]
+            p = [R[r][0] * a_i[0] + R[r][1] * a_i[1] + R[r][2] * a_i[2] for r in range(3)]
+            x_i = axis[i]
+            x = x_i if ball_top else [R[r][0] * x_i[0] + R[r][1] * x_i[1] + R[r][2] * x_i[2]
+                                      for r in range(3)]
+            e = [q[r] + p[r] - b[i][r] for r in range(3)]
+            length = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+            f[i] = length - lengths[i]
+            f[3 + i] = e[0] * x[0] + e[1] * x[1] + e[2] * x[2]
+            legs.append((p, x, e, length))
+        res = max(abs(v) for v in f) if all(v == v for v in f) else math.nan
+        residual = res
+        converged = res <= tol
+        if converged or not math.isfinite(res) or it == max_iter:
+            break
+        jac: list[list[float]] = [[], [], [], [], [], []]
+        for i, (p, x, e, length) in enumerate(legs):
+            e_hat = [e[0] / length, e[1] / length, e[2] / length]
+            jac[i] = e_hat + _cross3(p, e_hat)
+            jac[3 + i] = list(x) + (_cross3(p, x) if ball_top else
+                                    _cross3(x, [q[r] - b[i][r] for r in range(3)]))
+        step = _solve6(jac, [-v for v in f])
+        if step is None:
+            return None
+        rot = math.sqrt(step[3] * step[3] + step[4] * step[4] + step[5] * step[5])
+        scale = min(1.0, _MAX_ROTATION_STEP / max(rot, 1e-300))
+        step = [v * scale for v in step]
+        q = [q[r] + step[r] for r in range(3)]
+        E = _rotvec_matrix3(step[3:])
+        R = [[E[r][0] * R[0][c] + E[r][1] * R[1][c] + E[r][2] * R[2][c] for c in range(3)]
+             for r in range(3)]
+        iterations += 1
+    return FKResult(q=np.array(q), R=np.array(R), converged=np.array(converged),
+                    iterations=np.array(iterations, dtype=np.int64),
+                    residual=np.array(residual if math.isfinite(residual) else math.nan))
+
+
 def _residual(mech: Mechanism, q: NDArray[np.float64], R: NDArray[np.float64],
               b: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
     """Constraints (n, 6) and the pieces of the Jacobian, for n samples."""
@@ -109,6 +209,15 @@ def forward_kinematics(mech: Mechanism, b: ArrayLike, q_guess: ArrayLike, R_gues
     FKResult
         Batch shape ``S`` is the broadcast of the batch shapes of the inputs. Samples that
         do not converge keep their last iterate and are flagged ``converged = False``.
+
+    Notes
+    -----
+    One pose (``b`` (3, 3), ``q_guess`` (3,), ``R_guess`` (3, 3)) is solved on Python
+    floats (numpy's per-call cost is most of the batch path's time for one sample), with
+    the same iteration; its linear solve is Gaussian elimination with partial pivoting
+    instead of LAPACK's, so the iterates agree with the batch's to rounding (tested to
+    1e-12 m and rad), the number of steps and the verdict alike. A singular Jacobian hands
+    the pose to the batch path (pseudo-inverse).
     """
     b_arr = np.asarray(b, dtype=np.float64)
     q0 = np.asarray(q_guess, dtype=np.float64)
@@ -121,6 +230,10 @@ def forward_kinematics(mech: Mechanism, b: ArrayLike, q_guess: ArrayLike, R_gues
         raise ValueError(f'R_guess: expected shape (..., 3, 3), got {R0.shape}')
     if max_iter < 0:
         raise ValueError(f'max_iter must be >= 0, got {max_iter}')
+    if b_arr.shape == (3, 3) and q0.shape == (3,) and R0.shape == (3, 3):
+        one = _fk_one(mech, b_arr.tolist(), q0.tolist(), R0.tolist(), tol, max_iter)
+        if one is not None:
+            return one
     shape = np.broadcast_shapes(b_arr.shape[:-2], q0.shape[:-1], R0.shape[:-2])
     n = int(np.prod(shape, dtype=np.int64))
     bb = np.broadcast_to(b_arr, shape + (3, 3)).reshape(n, 3, 3)

@@ -192,6 +192,8 @@ def matrix_to_quat(R: ArrayLike) -> NDArray[np.float64]:
         result is unique; ``q`` and ``-q`` are the same rotation).
     """
     R = np.asarray(R, dtype=np.float64)
+    if R.shape == (3, 3):   # one: on floats (numpy's per-call cost dominates), same result
+        return np.array(_matrix_to_quat_one(R.ravel().tolist()))
     if R.shape[-2:] != (3, 3):
         raise ValueError(f'rotation matrix: expected shape (..., 3, 3), got {R.shape}')
     m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
@@ -216,6 +218,36 @@ def matrix_to_quat(R: ArrayLike) -> NDArray[np.float64]:
     quat[..., 3] = np.select([k == 0, k == 1, k == 2], [d21 / s, d02 / s, d10 / s], 0.25 * s)
     quat = np.where(quat[..., 3:4] < 0.0, -quat, quat)
     return quat / np.sqrt(np.sum(quat * quat, axis=-1, keepdims=True))
+
+
+def _matrix_to_quat_one(m: list[float]) -> list[float]:
+    """:func:`matrix_to_quat` of one matrix (row-major, 9 floats), operation for operation
+    as the batch: the same candidate (the first largest, a NaN first), the same roundings."""
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = m
+    trace = m00 + m11 + m22
+    cand = (1.0 + 2.0 * m00 - trace, 1.0 + 2.0 * m11 - trace, 1.0 + 2.0 * m22 - trace,
+            1.0 + trace)
+    k = 0
+    for j in (1, 2, 3):          # np.argmax: the first maximum, the first NaN if any
+        if cand[k] != cand[k]:
+            break
+        if cand[j] != cand[j] or cand[j] > cand[k]:
+            k = j
+    s = 2.0 * math.sqrt(max(cand[k], 1e-300))   # max keeps a NaN first argument
+    d21, d02, d10 = m21 - m12, m02 - m20, m10 - m01
+    s01, s02, s12 = m01 + m10, m02 + m20, m12 + m21
+    if k == 0:
+        q = [0.25 * s, s01 / s, s02 / s, d21 / s]
+    elif k == 1:
+        q = [s01 / s, 0.25 * s, s12 / s, d02 / s]
+    elif k == 2:
+        q = [s02 / s, s12 / s, 0.25 * s, d10 / s]
+    else:
+        q = [d21 / s, d02 / s, d10 / s, 0.25 * s]
+    if q[3] < 0.0:
+        q = [-v for v in q]
+    norm = math.sqrt(((q[0] * q[0] + q[1] * q[1]) + q[2] * q[2]) + q[3] * q[3])
+    return [v / norm for v in q]
 
 
 def rotvec_to_matrix(rotvec: ArrayLike) -> NDArray[np.float64]:

@@ -76,3 +76,68 @@ def test_fk_reports_non_convergence():
     assert fk.converged and fk.iterations == 0
     with pytest.raises(ValueError, match='shape'):
         forward_kinematics(mech, b[:2], q, R)
+
+
+def _batch(mech, b, q, R, **kw):
+    """The batch path for one pose (a batch of one)."""
+    fk = forward_kinematics(mech, b[None], q[None], R[None], **kw)
+    return fk.q[0], fk.R[0], bool(fk.converged[0]), int(fk.iterations[0]), float(fk.residual[0])
+
+
+def test_one_pose_on_floats_agrees_with_the_batch(mech):
+    """One pose takes the float path (its own linear solve); the batch path is the
+    reference: the same verdict and number of steps, the pose to rounding."""
+    rng = np.random.default_rng(33)
+    q, R = random_poses(rng, 400)
+    b = platform_ik(mech, q, R).b
+    ok = np.all(np.isfinite(b), axis=(-1, -2))
+    q, R, b = q[ok], R[ok], b[ok]
+    cases = []
+    for k in range(len(q)):
+        # near guesses (a previous sample), poor ones, the solution itself, few iterations
+        dq = rng.uniform(-0.05, 0.05, 3) * (k % 4 != 0)
+        dR = rotvec_to_matrix(rng.uniform(-0.1, 0.1, 3) * (k % 4 != 0))
+        cases.append((b[k], q[k] + dq, dR @ R[k], {} if k % 7 else {'max_iter': k % 3}))
+    # unreachable AGV points, non-finite input
+    cases.append((b[0] * [3.0, 3.0, 1.0], q[0], R[0], {}))
+    cases.append((np.full((3, 3), np.nan), q[0], R[0], {}))
+    cases.append((b[0], np.array([np.inf, 0.0, 0.1]), R[0], {}))
+    steps = set()
+    for b_k, q_k, R_k, kw in cases:
+        one = forward_kinematics(mech, b_k, q_k, R_k, **kw)
+        assert one.q.shape == (3,) and one.R.shape == (3, 3) and one.converged.shape == ()
+        ref_q, ref_R, ref_ok, ref_it, ref_res = _batch(mech, b_k, q_k, R_k, **kw)
+        assert bool(one.converged) == ref_ok and int(one.iterations) == ref_it
+        steps.add(ref_it)
+        if ref_ok:
+            assert np.max(np.abs(one.q - ref_q)) < 1e-12
+            assert np.max(np.abs(one.R - ref_R)) < 1e-12
+            assert float(one.residual) <= 1e-12
+        elif np.isfinite(ref_res) and ref_it <= 2:
+            # stopped early (max_iter): the same iterate
+            np.testing.assert_allclose(float(one.residual), ref_res, rtol=1e-9)
+        elif np.isfinite(ref_res):
+            # 50 steps without converging: the iterates wander, rounding shows
+            assert float(one.residual) > 1e-12
+        else:
+            assert np.isnan(float(one.residual))
+    assert {0, 1, 2} <= steps and max(steps) >= 4
+
+
+def test_one_pose_with_a_singular_jacobian_is_solved_as_the_batch_does(monkeypatch):
+    """A zero pivot hands the pose to the batch path (its pseudo-inverse step)."""
+    from agvpm_kinematics import fk as fk_module
+    mech = Mechanism.default('ball_top')
+    b = platform_ik(mech, np.array([0.0, 0.0, 0.15]), np.eye(3)).b
+    # R = 0: every p_i = 0, so the rotation columns of the Jacobian vanish
+    q0, R0 = np.array([0.0, 0.0, 0.15]), np.zeros((3, 3))
+    solves = []
+    real = fk_module._solve6
+    monkeypatch.setattr(fk_module, '_solve6', lambda a, r: solves.append(real(a, r))
+                        or solves[-1])
+    one = forward_kinematics(mech, b, q0, R0, max_iter=3)
+    assert solves == [None]          # the float path met the zero pivot and gave up
+    ref_q, ref_R, ref_ok, ref_it, _res = _batch(mech, b, q0, R0, max_iter=3)
+    assert int(one.iterations) == ref_it and bool(one.converged) == ref_ok
+    np.testing.assert_array_equal(one.q, ref_q)   # the batch path itself: bit for bit
+    np.testing.assert_array_equal(one.R, ref_R)

@@ -95,3 +95,33 @@ def test_one_quaternion_on_floats_equals_the_batch_bit_for_bit():
         normalize_quat(np.zeros(4))
     with pytest.raises(ValueError, match='zero'):
         normalize_quat(np.zeros((2, 4)))
+
+
+def test_one_matrix_to_quaternion_on_floats_equals_the_batch_bit_for_bit():
+    """matrix_to_quat takes a float path for one matrix (the observer's case): the batch's
+    result exactly, on every branch of Shepperd's method, on ties, and on non-finite or
+    non-orthogonal input."""
+    rng = np.random.default_rng(13)
+    quats = normalize_quat(rng.normal(size=(2000, 4)))
+    mats = [quat_to_matrix(quats)]
+    # each of the four candidates the largest: rotations by ~pi about x, y, z, and small ones
+    for axis in np.eye(3):
+        mats.append(rotvec_to_matrix((np.pi - rng.uniform(0, 0.3, (200, 1))) * axis
+                                     + rng.normal(0, 0.05, (200, 3))))
+    mats.append(rotvec_to_matrix(rng.normal(0, 0.1, (200, 3))))
+    special = np.array([np.eye(3), np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]),
+                        np.diag([-1.0, -1.0, 1.0]),
+                        np.diag([-1.0 / 3, -1.0 / 3, -1.0 / 3]),     # a three-way tie
+                        np.full((3, 3), np.nan), np.full((3, 3), np.inf),
+                        np.diag([np.nan, 1.0, 1.0]), np.diag([1.0, 1.0, np.nan]),
+                        np.zeros((3, 3)), rng.normal(size=(3, 3)), 1e300 * np.eye(3)])
+    mats.append(special)
+    batch = np.concatenate(mats)
+    with np.errstate(invalid='ignore', over='ignore'):
+        expected = matrix_to_quat(batch)
+        for k in range(len(batch)):
+            one = matrix_to_quat(batch[k])
+            assert one.shape == (4,)
+            assert one.tobytes() == expected[k].tobytes() or (
+                np.isnan(one).all() and np.isnan(expected[k]).all()), (k, one, expected[k])
+    assert {int(np.argmax(np.abs(q))) for q in expected[:-len(special)]} == {0, 1, 2, 3}
