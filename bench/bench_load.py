@@ -324,15 +324,21 @@ class Run:
             args += ['--params', str(self.params)]
         self.procs['launch'] = Proc('launch', args, self.dir / 'launch.log', self.env)
         names = [n for n in SUITE if self.record or n != 'recorder']
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 120
         while time.monotonic() < deadline:
             pids = self.pids()
             if (all(n in pids for n in names)
-                    and self.launch_log().count('waiting for setpoints') >= len(AGVS)):
+                    and self.launch_log().count('waiting for setpoints') >= len(AGVS)
+                    # the controller subscribes once its compiled chain is ready (numba's
+                    # cache may be cold: up to a minute)
+                    and 'waiting for /platform/command' in self.launch_log()):
                 break
             if self.procs['launch'].popen.poll() is not None:
                 raise RuntimeError('the launch ended:\n' + self.launch_log()[-3000:])
             time.sleep(0.2)
+        else:
+            raise RuntimeError('the suite did not come up in 120 s:\n'
+                               + self.launch_log()[-3000:])
         self.probe = Proc('probe', [sys.executable, __file__, '--role', 'probe', '--out',
                                     str(self.dir / 'probe.npz')],
                           self.dir / 'probe.log', self.env)
