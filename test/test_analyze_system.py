@@ -108,8 +108,10 @@ def _live_once(procs: Procs, bag: pathlib.Path, count: int, params: pathlib.Path
     try:
         # the probe must hear the controller before the first command is played
         assert probe.wait_matched(list(_topics()), 60.0), procs.log(launch)
+        # the recorded stamps: the analysis of the same bag is compared stamp by stamp
         player = procs.python('agvpm_bringup.tools.play', str(bag), '--wait-subscribers', '30',
-                              '--rate', '0.5', stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                              '--rate', '0.5', '--original-stamps',
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         _, err = player.communicate(timeout=180)
         assert player.returncode == 0, err
         assert launch.poll() is None, 'the suite died during playback:\n' + procs.log(launch)

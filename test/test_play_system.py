@@ -9,13 +9,14 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
 from test_bag_support import (
     INDEXED_PUBLISHER, platform_command, receiver_output, start_receiver, stop, typestore,
     write_rosbags_bag)
 
-from agvpm_testing import Procs
+from agvpm_testing import ROOT, Procs
 
 pytestmark = pytest.mark.system
 
@@ -63,7 +64,7 @@ def test_rosbags_written_bag_replays_every_message(procs: Procs,
     pose = start_receiver(procs, '/platform/pose', 'geometry_msgs/msg/PoseStamped', n)
     other = start_receiver(procs, '/agvpm_test/other', 'geometry_msgs/msg/PoseStamped', 1,
                            timeout=8.0)
-    player = _play(procs, str(bag))
+    player = _play(procs, str(bag), '--original-stamps')
     _, err = player.communicate(timeout=90)
     assert player.returncode == 0, err
     assert f'published {2 * n} messages on 2 topics' in err
@@ -94,11 +95,15 @@ def test_topics_remap_restamp_and_clock(procs: Procs, tmp_path: pathlib.Path) ->
     assert player.returncode == 0, err
     rows = receiver_output(got)
     assert len(rows) == n
+    stamps = []
     for i, (_t, data) in enumerate(rows):
         msg = store.deserialize_cdr(data, 'agvpm_msgs/msg/AgvTorque')
         assert msg.drive_torque == float(i) and msg.steer_torque == -1.0
-        stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-        assert before < stamp < after  # restamped with the current time
+        assert msg.header.frame_id == 'world'
+        stamps.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+    # shifted to start at the current time, the recorded spacing (1 ns here) kept exactly
+    assert before < stamps[0] < after
+    assert np.diff(stamps).tolist() == [1] * (n - 1)
     ticks = [store.deserialize_cdr(d, 'rosgraph_msgs/msg/Clock').clock
              for _t, d in receiver_output(clock)]
     times = [c.sec * 10**9 + c.nanosec for c in ticks]
@@ -142,7 +147,7 @@ def test_recorders_own_bag_replays_byte_for_byte(procs: Procs, tmp_path: pathlib
         recorded = [bytes(raw) for _c, _t, raw in reader.messages()]
     assert len(recorded) == count
     got = start_receiver(procs, '/platform/command', 'agvpm_msgs/msg/PlatformCommand', count)
-    player = _play(procs, str(bag))
+    player = _play(procs, str(bag), '--original-stamps')
     _, err = player.communicate(timeout=90)
     assert player.returncode == 0, err
     assert [d for _t, d in receiver_output(got)] == recorded
@@ -202,10 +207,54 @@ def test_foxglove_written_mcap_file_replays(procs: Procs, tmp_path: pathlib.Path
                 log_time=T0 + i * 10_000_000, publish_time=T0 + i * 10_000_000)
         writer.finish()
     got = start_receiver(procs, '/platform/pose', 'geometry_msgs/msg/PoseStamped', n)
-    player = _play(procs, str(path))
+    player = _play(procs, str(path), '--original-stamps')
     _, err = player.communicate(timeout=90)
     assert player.returncode == 0, err
     poses = [store.deserialize_cdr(d, 'geometry_msgs/msg/PoseStamped')
              for _t, d in receiver_output(got)]
     assert [(p.pose.position.x, p.header.stamp.nanosec) for p in poses] == \
         [(float(i), i) for i in range(n)]
+
+
+def test_a_bag_replays_into_the_running_controller_again_and_again(
+        procs: Procs, tmp_path: pathlib.Path) -> None:
+    """The README's flow: replay a motion bag into the running suite, then again. The
+    player shifts the stamps to the present (the controller refuses stamps that do not
+    increase), keeping their spacing: every command of both replays is executed."""
+    from agvpm_msgs.msg import MotionBaseStatus
+
+    from agvpm_testing import RosProbe
+    bag = ROOT / 'bags' / 'paper_maneuver_1'
+    launch = procs.python('agvpm_bringup.tools.launch', '--no-record', '--color', 'never')
+    probe = RosProbe({'/platform/status': MotionBaseStatus})
+    try:
+        assert probe.wait_matched(['/platform/status'], 60.0), procs.log(launch)
+        # the controller subscribes once its chain is ready
+        assert probe.wait_for(lambda: 'waiting for /platform/command' in procs.log(launch),
+                              60.0), procs.log(launch)
+        for replay in (1, 2):
+            player = _play(procs, str(bag))
+            _, err = player.communicate(timeout=120)
+            assert player.returncode == 0, err
+            assert 'published 401 messages' in err, err
+
+            def counted(replay: int = replay) -> bool:
+                got = probe.get('/platform/status')
+                return bool(got) and got[-1].commands_received >= 401 * replay
+            assert probe.wait_for(counted, 20.0), (
+                [(m.commands_received, m.commands_rejected, m.code)
+                 for m in probe.get('/platform/status')[-5:]], procs.log(launch))
+            last = probe.get('/platform/status')[-1]
+            assert last.commands_received == 401 * replay
+            # none refused for its stamp (the recorded stamps, repeated, would all be:
+            # stamp_not_increasing). The second replay starts 1.4 m from where the first
+            # left the platform and blends into it; a blend sample may be refused on its own
+            # merits (seen: one 'unreachable'), which is not what this test is about.
+            refused = {m.code for m in probe.get('/platform/status') if m.state == 2}
+            assert not {c for c in refused if c.startswith('stamp')}, refused
+            assert last.commands_rejected <= 3 * (replay - 1), refused
+            # the stream ends: the controller times it out before the next replay
+            assert probe.wait_for(lambda: probe.get('/platform/status')[-1].code
+                                  == 'command_timeout', 20.0)
+    finally:
+        probe.close()

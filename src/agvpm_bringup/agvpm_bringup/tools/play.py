@@ -1,16 +1,21 @@
 """``agvpm play``: replay a bag (rosbag2 directory with MCAP storage, or a ``.mcap`` file).
 
 Usage: ``agvpm play BAG [--rate X] [--start-offset S] [--loop] [--topics T ...]
-[--remap FROM:=TO ...] [--clock [HZ]] [--restamp] [--wait-subscribers S]``.
+[--remap FROM:=TO ...] [--clock [HZ]] [--original-stamps] [--wait-subscribers S]``.
 Without ``--topics`` it replays the suite's input topics ``/platform/command``
 (agvpm_msgs/msg/PlatformCommand) and ``/platform/pose`` (geometry_msgs/msg/PoseStamped) that
 the bag holds. Messages go out with their original spacing: each one at
 ``t0 + (log_time - first log_time) / rate`` on the monotonic clock (an absolute schedule, so
 sleep overshoot does not accumulate), ``t0`` shifted by the time spent paused. The recorded
 bytes are published as they are, after checking that the recorded definition has the layout
-of the installed type; ``--restamp`` sets ``header.stamp`` to the current time (deserialize,
-set, serialize). ``--clock`` publishes the bag time on ``/clock`` (rosgraph_msgs/msg/Clock,
-default 40 Hz). When stdin is a terminal, the space bar pauses and resumes.
+of the installed type, except for ``header.stamp``: shifted so that the first message of the
+replay is stamped with the current system time and the rest keep the recorded spacing (divided
+by ``--rate``, later by the time spent paused; a loop's next pass starts from the current time
+again). The controller refuses stamps that do not increase, so a bag replayed as recorded is
+executed once per controller lifetime; ``--original-stamps`` publishes the recorded stamps
+(also the default with ``--clock``, which publishes the bag time on ``/clock``,
+rosgraph_msgs/msg/Clock, default 40 Hz, for nodes on ``use_sim_time``). When stdin is a
+terminal, the space bar pauses and resumes.
 
 Bags of this suite's recorder, of rosbag2 (mcap storage) and of ``rosbags`` are read; a
 missing, empty, truncated, corrupt or wrong-type bag ends with a one-line error and status 1.
@@ -23,6 +28,7 @@ import contextlib
 import dataclasses
 import os
 import select
+import struct
 import sys
 import time
 from collections.abc import Iterator
@@ -33,7 +39,6 @@ from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 
 from agvpm_bringup.tools.bagio import BagError, msgdef
@@ -188,6 +193,10 @@ class _Keyboard:
             self._saved = None
 
 
+#: header.stamp (sec, nanosec) of a CDR message whose first field is a std_msgs/Header
+_STAMP_LE, _STAMP_BE = struct.Struct('<iI'), struct.Struct('>iI')
+
+
 class Player:
     """Publishes the planned topics on the absolute schedule of the bag's log times.
 
@@ -208,7 +217,7 @@ class Player:
     clock_hz : float
         Publish ``/clock`` at this rate (0: not at all) [Hz].
     restamp : bool
-        Set ``header.stamp`` to now before publishing.
+        Shift ``header.stamp`` (see the module docstring); else publish the recorded one.
     """
 
     def __init__(self, node: Any, bag: Bag, topics: list[PlayTopic], rate: float = 1.0,
@@ -233,15 +242,33 @@ class Player:
         # schedule: wall(ns) = t0 + (log - first) / rate; t0 moves on by the paused time
         self._t0 = 0
         self._first = self.start_ns
+        # restamping: stamp = _stamp0 + (recorded - _recorded0) / rate + paused time; set at
+        # the first stamped message of each pass
+        self._stamp0: int | None = None
+        self._recorded0 = 0
+        self._paused_ns = 0
 
-    def wait_for_subscribers(self, timeout: float) -> None:
-        """Wait up to ``timeout`` s until every publisher (``/clock`` too) has a subscriber."""
+    def wait_for_subscribers(self, timeout: float, settle: float = 0.3) -> None:
+        """Wait up to ``timeout`` s until every publisher (``/clock`` too) is matched with a
+        subscriber, and with every subscription the ROS graph lists for its topic, for
+        ``settle`` s on end: the readers of a running graph are matched one by one (the
+        observer's may be matched before the controller's, whose first commands would then
+        be lost)."""
         deadline = time.monotonic() + timeout
-        pubs = [t.publisher for t in self.topics.values()]
+        pubs = [(t.publisher, t.target) for t in self.topics.values()]
         if self._clock_pub is not None:
-            pubs.append(self._clock_pub)
-        while time.monotonic() < deadline and any(p.get_subscription_count() == 0
-                                                  for p in pubs):
+            pubs.append((self._clock_pub, '/clock'))
+        ready_since: float | None = None
+        while time.monotonic() < deadline:
+            ready = all(0 < p.get_subscription_count() and self.node.count_subscribers(topic)
+                        <= p.get_subscription_count() for p, topic in pubs)
+            now = time.monotonic()
+            if not ready:
+                ready_since = None
+            elif ready_since is None:
+                ready_since = now
+            elif now - ready_since >= settle:
+                return
             time.sleep(0.02)
 
     def bag_time_ns(self, now_ns: int) -> int:
@@ -257,6 +284,7 @@ class Player:
                 self._paused_at = now_ns
             else:
                 self._t0 += now_ns - self._paused_at
+                self._paused_ns += now_ns - self._paused_at
         if self._clock_pub is not None and now_ns >= self._next_clock:
             bag_now = self.bag_time_ns(self._paused_at if self.paused else now_ns)
             msg = Clock()
@@ -279,10 +307,21 @@ class Player:
                 remaining = min(remaining, max(self._next_clock - now, 0))
             time.sleep(min(remaining * 1e-9, 0.05))
 
-    def _restamped(self, topic: PlayTopic, data: bytes) -> bytes:
-        msg = deserialize_message(data, topic.cls)
-        msg.header.stamp = self.node.get_clock().now().to_msg()
-        return bytes(serialize_message(msg))
+    def _restamped(self, data: bytes) -> bytes:
+        """``data`` (a message whose first field is a std_msgs/Header) with its stamp
+        shifted (see the module docstring); the rest of the bytes as they are."""
+        if len(data) < 12:
+            return data
+        stamp = _STAMP_LE if data[1] == 1 else _STAMP_BE
+        sec, nanosec = stamp.unpack_from(data, 4)
+        recorded = sec * 1_000_000_000 + nanosec
+        if self._stamp0 is None:
+            self._stamp0, self._recorded0, self._paused_ns = time.time_ns(), recorded, 0
+        shifted = self._stamp0 + round((recorded - self._recorded0) / self.rate) \
+            + self._paused_ns
+        out = bytearray(data)
+        stamp.pack_into(out, 4, *divmod(shifted, 1_000_000_000))
+        return bytes(out)
 
     def _messages(self) -> Iterator[tuple[str, int, int, bytes]]:
         return self.bag.messages(self.topics, self.start_ns)
@@ -293,13 +332,14 @@ class Player:
             while rclpy.ok():
                 self._t0 = time.monotonic_ns()
                 self._first = self.start_ns
+                self._stamp0 = None
                 for name, log_ns, _pub_ns, data in self._messages():
                     self._wait_until(log_ns)
                     if not rclpy.ok():
                         break
                     topic = self.topics[name]
                     if self.restamp and topic.has_header:
-                        data = self._restamped(topic, data)
+                        data = self._restamped(data)
                     topic.publisher.publish(data)
                     self.published += 1
                 if not self.loop:
@@ -328,8 +368,13 @@ def main(argv: list[str] | None = None) -> int:
                         help='publish topic FROM on TO (repeatable)')
     parser.add_argument('--clock', type=float, nargs='?', const=40.0, default=0.0,
                         metavar='HZ', help='publish /clock with the bag time (default 40 Hz)')
-    parser.add_argument('--restamp', action='store_true',
-                        help='set header.stamp to the current time')
+    stamps = parser.add_mutually_exclusive_group()
+    stamps.add_argument('--original-stamps', action='store_true',
+                        help='publish the recorded header stamps (default with --clock); '
+                        'else they are shifted to start at the current time')
+    stamps.add_argument('--restamp', action='store_true',
+                        help='shift the header stamps to start at the current time (the '
+                        'default without --clock)')
     parser.add_argument('--wait-subscribers', type=float, default=2.0, metavar='S',
                         help='wait up to S s for a subscriber on every topic (and /clock) '
                         'before starting')
@@ -355,7 +400,8 @@ def main(argv: list[str] | None = None) -> int:
     start = time.monotonic()
     try:
         player = Player(node, bag, topics, rate=args.rate, start_offset=args.start_offset,
-                        loop=args.loop, clock_hz=args.clock, restamp=args.restamp)
+                        loop=args.loop, clock_hz=args.clock,
+                        restamp=args.restamp or not (args.original_stamps or args.clock))
         player.wait_for_subscribers(args.wait_subscribers)
         if player.keyboard.enabled:
             print(f'agvpm play: playing {bag.path} ({sum(t.count for t in topics)} messages, '
