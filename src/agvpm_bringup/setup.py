@@ -36,6 +36,10 @@ setup(
             'analyze = agvpm_bringup.tools.analyze:main',
             'make_bags = agvpm_bringup.tools.make_bags:main',
             'plot = agvpm_bringup.tools.plot:main',
+            'stop = agvpm_bringup.tools.service:stop',
+            'resume = agvpm_bringup.tools.service:resume',
+            'controller = agvpm_bringup.nodes.controller:main',
+            'observer = agvpm_bringup.nodes.observer:main',
         ],
     },
 )

@@ -1,4 +1,5 @@
-# State of the motion-base controller, published on every command and at 1 Hz.
+# State of the motion-base controller: published at once on every refusal and change of state
+# or code, otherwise at most at status_rate_hz while commands arrive (parameter, default 50 Hz).
 
 uint8 OK = 0                      # commands are executed as given
 uint8 LIMITED = 1                 # executing, but a margin is small (see reason)

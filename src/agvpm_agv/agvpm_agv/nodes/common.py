@@ -145,7 +145,25 @@ def _on_stop_signal(signum: int, frame: Any) -> None:
     _stop_requested = True
 
 
-def run_node(factory: Callable[[], Node], name: str, args: list[str] | None = None) -> int:
+def help_requested(args: list[str] | None, prog: str, doc: str | None) -> bool:
+    """Print a node's usage and return True when ``args`` (``sys.argv`` if None) ask for
+    ``-h``/``--help`` before any ``--ros-args``: a node started to read its help must not
+    start driving anything."""
+    argv = list(sys.argv if args is None else args)[1:]
+    if '--ros-args' in argv:
+        argv = argv[:argv.index('--ros-args')]
+    if not {'-h', '--help'} & set(argv):
+        return False
+    print(f'usage: agvpm {prog} [--ros-args [-p NAME:=VALUE ...] [--params-file FILE] '
+          '[-r __ns:=/NS] ...]\n')
+    print((doc or '').strip())
+    print('\nParameters, topics, frames and units: README.md (Parameters); the suite\'s '
+          'parameter file: share/agvpm_bringup/config/agvpm.yaml.')
+    return True
+
+
+def run_node(factory: Callable[[], Node], name: str, args: list[str] | None = None,
+             prog: str | None = None) -> int:
     """Run a node the Jazzy way: init, spin until Ctrl-C or shutdown, destroy, try_shutdown.
 
     The node spins in :func:`make_executor`'s executor. A ``ValueError`` from the node's
@@ -155,6 +173,8 @@ def run_node(factory: Callable[[], Node], name: str, args: list[str] | None = No
     (:func:`_on_stop_signal`), not by rclpy.
     """
     global _phase, _stop_requested
+    if help_requested(args, prog or name, sys.modules[factory.__module__].__doc__):
+        return 0
     _phase, _stop_requested = 'start', False
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, _on_stop_signal)

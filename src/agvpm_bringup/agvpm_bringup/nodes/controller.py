@@ -388,7 +388,7 @@ class Controller(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(Controller, 'motion_base_controller', args)
+    return run_node(Controller, 'motion_base_controller', args, prog='controller')
 
 
 if __name__ == '__main__':

@@ -45,6 +45,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
+from agvpm_agv.nodes.common import help_requested
 from agvpm_msgs.msg import PlatformCommand
 
 TOPIC = '/platform/command'
@@ -355,6 +356,8 @@ class ManeuverPublisher(Node):
 
 def main(args: list[str] | None = None) -> int:
     args = list(sys.argv if args is None else args)
+    if help_requested(args, 'maneuver', __doc__):
+        return 0
     rclpy.init(args=args)
     node = None
     executor = SingleThreadedExecutor()

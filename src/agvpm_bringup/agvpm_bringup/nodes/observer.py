@@ -121,7 +121,7 @@ class Observer(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(Observer, 'platform_observer', args)
+    return run_node(Observer, 'platform_observer', args, prog='observer')
 
 
 if __name__ == '__main__':

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 import math
+import re
 from typing import Any
 
 
@@ -39,21 +40,73 @@ def message_to_dict(msg: Any) -> Any:
     return msg
 
 
-def dict_to_message(cls: Any, data: dict[str, Any]) -> Any:
-    """Build a message of class ``cls`` from a (possibly partial) dict of field values."""
+_INT_RANGES = {'octet': (0, 2**8 - 1), 'byte': (0, 2**8 - 1), 'char': (0, 2**8 - 1),
+               'uint8': (0, 2**8 - 1), 'int8': (-2**7, 2**7 - 1),
+               'uint16': (0, 2**16 - 1), 'int16': (-2**15, 2**15 - 1),
+               'uint32': (0, 2**32 - 1), 'int32': (-2**31, 2**31 - 1),
+               'uint64': (0, 2**64 - 1), 'int64': (-2**63, 2**63 - 1)}
+_FLOATS = ('double', 'float', 'long double')
+_ELEMENTS = re.compile(r'sequence<(?P<seq>[^,>]+)(?:, ?(?P<bound>\d+))?>'
+                       r'|(?P<arr>[^\[]+)\[(?P<n>\d+)\]')
+
+
+def _value(where: str, kind: str, value: Any) -> Any:
+    """``value`` checked (and converted: an integer for a float) for a field of IDL type
+    ``kind``; ValueError naming ``where`` when it does not fit. rosidl's own setter checks
+    run only with ROS_PYTHON_CHECK_FIELDS=1: without them a string for a double would be
+    written as garbage (``"0.16"`` became 2e-323)."""
+    if kind in _FLOATS:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f'{where}: expected a number, got {value!r}')
+        return float(value)
+    if kind in _INT_RANGES:
+        low, high = _INT_RANGES[kind]
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError(f'{where}: expected an integer ({kind}), got {value!r}')
+        if not low <= value <= high:
+            raise ValueError(f'{where}: {value} is out of range for {kind} ({low}..{high})')
+        return value
+    if kind == 'boolean':
+        if not isinstance(value, bool):
+            raise ValueError(f'{where}: expected true or false, got {value!r}')
+        return value
+    if kind == 'string' or kind.startswith('string<') or kind.startswith('wstring'):
+        if not isinstance(value, str):
+            raise ValueError(f'{where}: expected a string, got {value!r}')
+        return value
+    match = _ELEMENTS.fullmatch(kind)
+    if match is not None:
+        element = (match.group('seq') or match.group('arr')).strip()
+        if not isinstance(value, list):
+            raise ValueError(f'{where}: expected a list ({kind}), got {value!r}')
+        size = match.group('n') or match.group('bound')
+        if match.group('n') and len(value) != int(size):
+            raise ValueError(f'{where}: expected {size} elements, got {len(value)}')
+        if match.group('bound') and len(value) > int(size):
+            raise ValueError(f'{where}: at most {size} elements, got {len(value)}')
+        return [_value(f'{where}[{k}]', element, v) for k, v in enumerate(value)]
+    if '/' in kind:
+        if not isinstance(value, dict):
+            raise ValueError(f'{where}: expected an object ({kind}), got {value!r}')
+        return dict_to_message(message_class(kind), value, where)
+    raise ValueError(f'{where}: fields of type {kind} are not supported')
+
+
+def dict_to_message(cls: Any, data: dict[str, Any], where: str = '') -> Any:
+    """Build a message of class ``cls`` from a (possibly partial) dict of field values.
+
+    Every value is checked against its field's type (a number for a float field, an
+    integer in range for an integer field, true/false, a string, a list of the right
+    elements, an object for a message): ValueError naming the field otherwise.
+    """
     msg = cls()
     fields = msg.get_fields_and_field_types()
     for name, value in data.items():
+        path = f'{where}.{name}' if where else name
         if name not in fields:
-            raise ValueError(f'{cls.__name__} has no field {name!r}')
-        current = getattr(msg, name)
-        if isinstance(value, dict) and hasattr(current, 'get_fields_and_field_types'):
-            setattr(msg, name, dict_to_message(type(current), value))
-        elif fields[name] in ('double', 'float') and isinstance(value, int) \
-                and not isinstance(value, bool):
-            setattr(msg, name, float(value))  # JSON 1 for a float field means 1.0
-        else:
-            setattr(msg, name, value)
+            raise ValueError(f'{cls.__name__} has no field {name!r}'
+                             + (f' (at {where})' if where else ''))
+        setattr(msg, name, _value(path, fields[name], value))
     return msg
 
 

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import subprocess
@@ -17,6 +18,7 @@ from agvpm_msgs.msg import PlatformCommand
 
 
 def main(argv: list[str] | None = None) -> int:
+    argparse.ArgumentParser(prog='agvpm smoke', description=__doc__).parse_args(argv)
     child = subprocess.Popen(
         [sys.executable, '-m', 'agvpm_bringup.tools.echo', '/agvpm_smoke',
          '--type', 'agvpm_msgs/msg/PlatformCommand', '--count', '1', '--json'],
