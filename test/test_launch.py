@@ -413,3 +413,34 @@ def test_launcher_does_not_import_rclpy(tmp_path: pathlib.Path) -> None:
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().endswith('clean')
     assert 'maneuver: ' in out.stdout and 'maneuver:=paper1' in out.stdout
+
+
+@pytest.mark.parametrize('text, reason', [
+    ('/**:\n  ros__parameters:\n    mechanism: [\n', r'not valid YAML \(.* at line 4, column 1\)'),
+    ('hello\n', 'top level of a parameter file must be a mapping'),
+    ('/**:\n  foo: 1\n', r'/\*\*/foo must hold a ros__parameters mapping'),
+    ('/**:\n  ros__parameters: 3\n', 'ros__parameters must be a mapping'),
+])
+def test_a_bad_parameter_file_is_one_line_before_anything_starts(
+        tmp_path: pathlib.Path, text: str, reason: str) -> None:
+    """rcl would end every node with a traceback; the launcher refuses the file first."""
+    import re
+    path = tmp_path / 'params.yaml'
+    path.write_text(text)
+    res = subprocess.run([sys.executable, '-m', 'agvpm_bringup.tools.launch', '--params',
+                          str(path), '--runs-dir', str(tmp_path / 'runs')],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode != 0
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and re.search(reason, lines[0]), res.stderr
+    assert 'started' not in res.stdout + res.stderr and 'Traceback' not in res.stderr
+
+
+def test_parameter_files_with_namespaces_are_accepted(tmp_path: pathlib.Path) -> None:
+    from agvpm_bringup.config import default_params_file
+    from agvpm_bringup.tools.launch import params_file_problem
+    assert params_file_problem(default_params_file()) is None
+    path = tmp_path / 'ns.yaml'
+    path.write_text('agv1:\n  agv_driver:\n    ros__parameters:\n      agv: 1\n'
+                    '/**:\n  ros__parameters: {}\n')
+    assert params_file_problem(path) is None

@@ -268,7 +268,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not (args.rate_hz > 0 and math.isfinite(args.rate_hz)):
         parser.error('--rate-hz must be > 0')
-    base = None if args.config is None else ChainConfig.from_yaml(args.config)
+    try:
+        base = None if args.config is None else ChainConfig.from_yaml(args.config)
+    except (ValueError, TypeError, OSError) as exc:
+        print(f'agvpm paper: {exc}', file=sys.stderr)
+        return 2
     runs = reproduce(base, args.rate_hz)
     table = table_markdown(quoted_figures(runs))
     args.output_dir.mkdir(parents=True, exist_ok=True)

@@ -59,15 +59,25 @@ def section(data: Mapping[str, Any], name: str) -> dict[str, Any]:
 
 
 def load_yaml(path: str | Path) -> dict[str, Any]:
-    """Read a YAML file into a mapping (PyYAML is imported here only)."""
+    """Read a YAML file into a mapping (PyYAML is imported here only).
+
+    Raises ``ValueError`` with a one-line reason (and the line and column) when the file is
+    not YAML or its top level is not a mapping; ``OSError`` when it cannot be read.
+    """
     import yaml
 
     with open(path, encoding='utf-8') as stream:
-        data = yaml.safe_load(stream)
+        try:
+            data = yaml.safe_load(stream)
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, 'problem_mark', None)
+            where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
+            problem = getattr(exc, 'problem', None) or str(exc).splitlines()[0]
+            raise ValueError(f'{path}: not valid YAML ({problem}{where})') from None
     if data is None:
         return {}
     if not isinstance(data, Mapping):
-        raise TypeError(f'{path}: top level of a parameter file must be a mapping')
+        raise ValueError(f'{path}: top level of a parameter file must be a mapping')
     return dict(data)
 
 

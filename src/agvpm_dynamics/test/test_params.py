@@ -83,3 +83,16 @@ def test_unknown_keys_rejected():
         DynamicsLimits.from_dict({'limits': {'max_muu': 1.0}})
     with pytest.raises(ValueError):
         DynamicsLimits(max_mu=0.0)
+
+
+def test_a_file_that_is_not_yaml_is_a_one_line_value_error(tmp_path) -> None:
+    from agvpm_dynamics.paramfile import load_yaml
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('a: [1, 2\nb: 3\n')
+    with pytest.raises(ValueError, match=r'bad\.yaml: not valid YAML \(.*line \d+, column \d+\)') \
+            as info:
+        load_yaml(bad)
+    assert '\n' not in str(info.value)
+    bad.write_text('- 1\n- 2\n')
+    with pytest.raises(ValueError, match='must be a mapping'):
+        load_yaml(bad)

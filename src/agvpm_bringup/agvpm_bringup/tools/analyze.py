@@ -68,7 +68,9 @@ def load_config(path: str | pathlib.Path | None) -> tuple[SuiteConfig, float, pa
         config = SuiteConfig.from_yaml(file)
         heading = float(parameters(load_yaml(file)).get('initial_heading_deg', 0.0))
     except (ValueError, TypeError, OSError) as exc:
-        raise InputError(f'parameter file {file}: {exc}') from None
+        text = str(exc)   # load_yaml's reasons name the file already
+        raise InputError(f'parameter file {text}' if text.startswith(str(file))
+                         else f'parameter file {file}: {text}') from None
     return config, heading, file
 
 

@@ -649,6 +649,32 @@ def _use_colour(choice: str, out: IO[str]) -> bool:
     return out.isatty() and not os.environ.get('NO_COLOR') and os.environ.get('TERM') != 'dumb'
 
 
+def params_file_problem(path: pathlib.Path) -> str | None:
+    """Why ``path`` is not a ROS parameter file every node can start with (rcl would end
+    each process with a traceback), or None: YAML whose top level maps node names (or
+    ``/**``) to ``{ros__parameters: {...}}``."""
+    from agvpm_dynamics.paramfile import load_yaml
+    try:
+        data = load_yaml(path)
+    except (ValueError, OSError) as exc:
+        return f'parameter file {exc}' if isinstance(exc, ValueError) else str(exc)
+    def problem(section: object, where: str) -> str | None:
+        # a node's section, or a namespace holding node sections
+        if not isinstance(section, dict) or not section:
+            return f'{where} must hold a ros__parameters mapping'
+        if 'ros__parameters' in section:
+            return (None if isinstance(section['ros__parameters'], dict)
+                    else f'{where}: ros__parameters must be a mapping')
+        for key, value in section.items():
+            found = problem(value, f'{where}/{key}' if where else str(key))
+            if found is not None:
+                return found
+        return None
+    found = problem(data, '')
+    return None if found is None else (f'parameter file {path}: {found} (see '
+                                       'share/agvpm_bringup/config/agvpm.yaml)')
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='agvpm launch', description=__doc__.splitlines()[0])
     parser.add_argument('--params', metavar='FILE',
@@ -710,6 +736,9 @@ def main(argv: list[str] | None = None) -> int:
                         'or give --params')
     if not params.is_file():
         return fail(f'parameter file {params} does not exist')
+    problem = params_file_problem(params)
+    if problem is not None:
+        return fail(problem)
     run_dir = utc_run_dir(args.runs_dir).resolve()
     only = _split_names(args.only)
     warnings: list[str] = []
