@@ -192,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--duration', type=float, default=30.0,
                         help=f'per rate [s], rounded up to whole {PERIOD:g} s periods')
     parser.add_argument('--record', action='store_true', help='run the recorder as well')
-    parser.add_argument('--domain-id', type=int, default=200 + os.getpid() % 32)
+    parser.add_argument('--domain-id', type=int, default=1 + os.getpid() % 101)
     parser.add_argument('--json', metavar='FILE', help='write the results as JSON')
     parser.add_argument('--keep', metavar='DIR', help='work in DIR and keep it')
     parser.add_argument('--fastdds-profile', metavar='XML',

@@ -500,7 +500,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--sample-period', type=float, default=5.0,
                         help='psutil readings every this many seconds [s]')
     parser.add_argument('--no-record', action='store_true', help='run without the recorder')
-    parser.add_argument('--domain-id', type=int, default=200 + os.getpid() % 32)
+    parser.add_argument('--domain-id', type=int, default=1 + os.getpid() % 101)
     parser.add_argument('--json', metavar='FILE', help='write the results as JSON')
     parser.add_argument('--keep', metavar='DIR',
                         help='work in DIR and keep it (logs, bag, probe data)')

@@ -219,7 +219,7 @@ def main(argv: list[str] | None = None) -> int:
         return reference_subscriber(args.queue_depth)
 
     env = dict(os.environ)
-    env.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 100))
+    env.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 101))
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     from agvpm_bringup.tools.launch import dds_environment
 

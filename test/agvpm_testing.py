@@ -22,7 +22,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 # One ROS domain per pytest run (two runs on one machine never hear each other), and only
 # loopback discovery; the suite's DDS transport (set before any participant of this process
 # exists: Fast DDS reads its profile once per process).
-os.environ.setdefault('ROS_DOMAIN_ID', str(1 + (os.getpid() % 200)))
+os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 101))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 

@@ -36,7 +36,7 @@ sys.exit(common.run_node(Stuck, 'stuck_node', sys.argv))
 def test_a_hanging_destruction_ends_the_process_after_the_cleanup_timeout() -> None:
     from agvpm_agv.nodes.common import CLEANUP_TIMEOUT
 
-    env = dict(os.environ, ROS_DOMAIN_ID=str(100 + os.getpid() % 100),
+    env = dict(os.environ, ROS_DOMAIN_ID=str(1 + (os.getpid() + 50) % 101),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     proc = subprocess.Popen([sys.executable, '-c', SCRIPT], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env)
@@ -96,7 +96,7 @@ def _interrupt(script: str, after: float, signum: int = signal.SIGINT
                ) -> tuple[int, float, str]:
     """Run script as the launcher does (own session, so SIGINT is not ignored), signal it
     ``after`` s after it printed 'ready'; (exit status, seconds to end, output)."""
-    env = dict(os.environ, ROS_DOMAIN_ID=str(100 + os.getpid() % 100),
+    env = dict(os.environ, ROS_DOMAIN_ID=str(1 + (os.getpid() + 50) % 101),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     proc = subprocess.Popen([sys.executable, '-c', script], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, env=env,

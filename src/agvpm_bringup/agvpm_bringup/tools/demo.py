@@ -25,7 +25,7 @@ import numpy as np
 
 
 def _domain() -> str:
-    return os.environ.get('ROS_DOMAIN_ID') or str(150 + os.getpid() % 80)
+    return os.environ.get('ROS_DOMAIN_ID') or str(1 + os.getpid() % 101)
 
 
 def summarise(bag_dir: pathlib.Path) -> tuple[str, bool]:

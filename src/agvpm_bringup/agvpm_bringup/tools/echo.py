@@ -61,6 +61,8 @@ def main(argv: list[str] | None = None) -> int:
                         help='exit with status 1 if nothing arrives within S seconds (0: wait)')
     parser.add_argument('--best-effort', action='store_true', help='best-effort QoS')
     args = parser.parse_args(argv)
+    if args.count < 0 or not args.timeout >= 0:
+        parser.error('--count and --timeout must be >= 0')
 
     rclpy.init()
     node = Node('agvpm_echo')

@@ -41,8 +41,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, TypeError, AssertionError) as exc:
         print(f'agvpm pub: {exc}', file=sys.stderr)
         return 2
-    if args.rate <= 0.0:
-        print('agvpm pub: --rate must be positive', file=sys.stderr)
+    if not args.rate > 0.0 or args.count < 0:
+        print('agvpm pub: --rate must be positive and --count >= 0', file=sys.stderr)
         return 2
 
     rclpy.init()
