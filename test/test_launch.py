@@ -444,3 +444,28 @@ def test_parameter_files_with_namespaces_are_accepted(tmp_path: pathlib.Path) ->
     path.write_text('agv1:\n  agv_driver:\n    ros__parameters:\n      agv: 1\n'
                     '/**:\n  ros__parameters: {}\n')
     assert params_file_problem(path) is None
+
+
+@pytest.mark.system
+@pytest.mark.parametrize('after', [0.0, 0.5, 1.5])
+def test_a_launch_stopped_while_its_processes_start_prints_no_traceback(
+        tmp_path: pathlib.Path, after: float) -> None:
+    """Ctrl-C in the first seconds lands in the children's imports (numpy, rclpy, numba):
+    with SIGINT each printed a KeyboardInterrupt traceback; the suite's processes now get
+    SIGTERM, which ends a process still importing quietly and a running node cleanly."""
+    proc = subprocess.Popen([sys.executable, '-m', 'agvpm_bringup.tools.launch', '--color',
+                             'never', '--runs-dir', str(tmp_path / 'runs')],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    assert proc.stdout is not None
+    lines = []
+    for line in proc.stdout:   # the launcher has started every process
+        lines.append(line)
+        if 'started observer' in line:
+            break
+    time.sleep(after)
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=60)
+    out = ''.join(lines) + out
+    assert proc.returncode == 0, out
+    assert 'Traceback' not in out and 'KeyboardInterrupt' not in out, out
+    assert 'started controller' in out

@@ -8,8 +8,9 @@ The processes are those of the suite table: ``controller``, ``agv1``, ``agv2``, 
 ``observer``, ``maneuver`` (with ``--maneuver``) and ``recorder`` (unless ``--no-record``;
 the bag goes to ``<runs-dir>/<UTC timestamp>/bag``). Each is given the parameter file and
 the launcher's environment, and each line it prints is shown prefixed with ``[name]``
-(coloured on a terminal). Ctrl-C or SIGTERM stops them all: SIGINT to each, then SIGTERM,
-then SIGKILL after timeouts. When one of them exits, the launcher reports which and with
+(coloured on a terminal). Ctrl-C or SIGTERM stops them all: its stop signal to each (SIGTERM
+for the suite's own processes, which they handle as SIGINT; SIGINT for those of a
+``--table``), then SIGTERM, then SIGKILL after timeouts. When one of them exits, the launcher reports which and with
 what code and stops the others (``--respawn NAMES`` restarts those instead, with a growing
 back-off; a maneuver publisher that ends with code 0 has simply finished). ``--only
 agv2,agv3`` starts a subset, e.g. the drivers on another machine of the same ROS domain.
@@ -100,6 +101,12 @@ class ProcessSpec:
         A word of ``argv`` that is a directory the process creates and will not reuse (the
         recorder's bag, ``-o DIR``): the n-th restart gets ``DIR.n`` instead, or the next
         free ``DIR.<k>`` (see :meth:`restart_argv`).
+    stop_signal : str
+        The first signal of a stop (then SIGTERM, then SIGKILL, after timeouts). SIGINT by
+        default; the suite's own processes get SIGTERM, which they handle as SIGINT once
+        running and which, unlike SIGINT, ends a Python process still importing its
+        modules without a KeyboardInterrupt traceback (a launch stopped in its first
+        second).
     """
 
     name: str
@@ -109,6 +116,7 @@ class ProcessSpec:
     stop_last: bool = False
     env: Mapping[str, str] = dataclasses.field(default_factory=dict)
     output_dir: str | None = None
+    stop_signal: str = 'SIGINT'
 
     def restart_argv(self, restart: int) -> tuple[str, ...]:
         """The command line of the ``restart``-th restart (0: the first start).
@@ -284,17 +292,19 @@ def build_table(params_file: str | os.PathLike[str], *, maneuver: str | None = N
                 raise ValueError('record needs a run_dir')
             bag = os.fspath(pathlib.Path(run_dir) / 'bag')
             table.append(ProcessSpec(RECORDER, (python, '-m', recorder_module, '-o', bag),
-                                     module=recorder_module, stop_last=True, output_dir=bag))
+                                     module=recorder_module, stop_last=True, output_dir=bag,
+                                     stop_signal='SIGTERM'))
         elif warn is not None:
             warn(f'recorder module {recorder_module} is not installed: not recording')
     table.append(ProcessSpec('controller', (python, '-m', 'agvpm_bringup.nodes.controller',
-                                            *ros), module='agvpm_bringup.nodes.controller'))
+                                            *ros), module='agvpm_bringup.nodes.controller',
+                             stop_signal='SIGTERM'))
     for i in (1, 2, 3):
         table.append(ProcessSpec(f'agv{i}', (python, '-m', 'agvpm_agv.nodes.agv_driver', *ros,
                                              '-r', f'__ns:=/agv{i}', '-p', f'agv:={i}'),
-                                 module='agvpm_agv.nodes.agv_driver'))
+                                 module='agvpm_agv.nodes.agv_driver', stop_signal='SIGTERM'))
     table.append(ProcessSpec('observer', (python, '-m', 'agvpm_bringup.nodes.observer', *ros),
-                             module='agvpm_bringup.nodes.observer'))
+                             module='agvpm_bringup.nodes.observer', stop_signal='SIGTERM'))
     if maneuver is not None:
         argv = [python, '-m', 'agvpm_bringup.nodes.maneuver', *ros, '-p',
                 f'maneuver:={maneuver}']
@@ -310,7 +320,7 @@ def build_table(params_file: str | os.PathLike[str], *, maneuver: str | None = N
             argv += ['-p', f'wait_for_nodes:=[{CONTROLLER_NODE}, {RECORDER_NODE}]',
                      '-p', 'wait_for_topics:=[' + ', '.join(RECORDER_WAIT_TOPICS) + ']']
         table.append(ProcessSpec(MANEUVER, tuple(argv), module='agvpm_bringup.nodes.maneuver',
-                                 may_finish=True))
+                                 may_finish=True, stop_signal='SIGTERM'))
     return table
 
 
@@ -446,7 +456,8 @@ class Launcher:
     exit_after : str or None
         Name of the process whose exit ends the launch (status 0 if it ended with code 0).
     sigint_timeout, sigterm_timeout : float
-        How long to wait after SIGINT before SIGTERM, and after SIGTERM before SIGKILL [s].
+        How long to wait after the stop signal before SIGTERM, and after SIGTERM before
+        SIGKILL [s].
     respawn_delay : float
         First back-off delay of a restart [s].
     """
@@ -532,13 +543,15 @@ class Launcher:
         return child.proc.poll() is None or _group_alive(child.proc.pid)
 
     def _stop_group(self, children: list[_Child]) -> None:
-        stages = ((signal.SIGINT, self.sigint_timeout), (signal.SIGTERM, self.sigterm_timeout),
+        # stage 0 sends each process its own stop signal (SIGINT unless its spec says)
+        stages = ((None, self.sigint_timeout), (signal.SIGTERM, self.sigterm_timeout),
                   (signal.SIGKILL, 5.0))
         alive = [c for c in children if self._alive(c)]
-        for sig, timeout in stages:
+        for stage, timeout in stages:
             if not alive:
                 return
             for c in alive:
+                sig = signal.Signals[c.spec.stop_signal] if stage is None else stage
                 try:
                     os.killpg(c.proc.pid, sig)
                 except (ProcessLookupError, PermissionError):
@@ -548,11 +561,13 @@ class Launcher:
             while alive and time.monotonic() < deadline and not self._hurry.is_set():
                 time.sleep(0.02)
                 alive = [c for c in alive if self._alive(c)]
-            if alive and sig != signal.SIGKILL:
-                nxt = 'SIGTERM' if sig == signal.SIGINT else 'SIGKILL'
+            if alive and stage != signal.SIGKILL:
+                nxt = 'SIGTERM' if stage is None else 'SIGKILL'
                 why = 'on request' if self._hurry.is_set() else f'after {timeout:g} s'
+                since = ('/'.join(sorted({c.spec.stop_signal for c in alive}))
+                         if stage is None else signal.Signals(stage).name)
                 self.log(f'{", ".join(c.spec.name for c in alive)} still running {why} '
-                         f'since {sig.name}: sending {nxt}')
+                         f'since {since}: sending {nxt}')
         for c in alive:
             self.log(f'{c.spec.name} (pid {c.proc.pid}) did not stop, even on SIGKILL')
 
@@ -653,11 +668,19 @@ def params_file_problem(path: pathlib.Path) -> str | None:
     """Why ``path`` is not a ROS parameter file every node can start with (rcl would end
     each process with a traceback), or None: YAML whose top level maps node names (or
     ``/**``) to ``{ros__parameters: {...}}``."""
-    from agvpm_dynamics.paramfile import load_yaml
+    import yaml   # (not agvpm_dynamics.paramfile.load_yaml: its package pulls in numba)
     try:
-        data = load_yaml(path)
-    except (ValueError, OSError) as exc:
-        return f'parameter file {exc}' if isinstance(exc, ValueError) else str(exc)
+        with open(path, encoding='utf-8') as stream:
+            data = yaml.safe_load(stream)
+    except OSError as exc:
+        return str(exc)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, 'problem_mark', None)
+        where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
+        what = getattr(exc, 'problem', None) or str(exc).splitlines()[0]
+        return f'parameter file {path}: not valid YAML ({what}{where})'
+    if not isinstance(data, dict):
+        return f'parameter file {path}: top level of a parameter file must be a mapping'
     def problem(section: object, where: str) -> str | None:
         # a node's section, or a namespace holding node sections
         if not isinstance(section, dict) or not section:
@@ -697,7 +720,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--respawn', action='append', metavar='NAMES',
                         help='restart these processes when they exit (comma list)')
     parser.add_argument('--sigint-timeout', type=float, default=10.0, metavar='S',
-                        help='wait S s after SIGINT before SIGTERM (default 10)')
+                        help='wait S s after the stop signal (SIGINT; SIGTERM for the suite\'s '
+                        'processes) before SIGTERM (default 10)')
     parser.add_argument('--sigterm-timeout', type=float, default=5.0, metavar='S',
                         help='wait S s after SIGTERM before SIGKILL (default 5)')
     parser.add_argument('--respawn-delay', type=float, default=RESPAWN_DELAY, metavar='S',
