@@ -150,6 +150,24 @@ def test_render_rates_ages_and_staleness() -> None:
     assert '\x1b' not in '\n'.join(render(state, now, colour=False))
 
 
+def test_rate_of_a_burst_is_the_rate_of_its_stamps() -> None:
+    """Messages queued until the match arrive at once: their header stamps, 50 Hz here,
+    give the rate, not the arrival times (which gave tens of kHz)."""
+    from agvpm_bringup.tools.monitor import TopicStats
+    stats = TopicStats()
+    for k in range(50):    # one second of a 50 Hz topic, delivered within 1 ms
+        sec, frac = divmod(100.0 + k * 0.02, 1.0)
+        msg = types.SimpleNamespace(header=types.SimpleNamespace(
+            stamp=types.SimpleNamespace(sec=int(sec), nanosec=round(frac * 1e9))))
+        stats.add(msg, 5.0 + k * 2e-5)
+    assert stats.rate(5.01) == pytest.approx(50.0, rel=1e-6)
+    # without headers the arrivals are all there is
+    plain = TopicStats()
+    for k in range(3):
+        plain.add(types.SimpleNamespace(), 5.0 + k * 0.1)
+    assert plain.rate(5.3) == pytest.approx(10.0)
+
+
 @pytest.mark.system
 def test_plain_prints_a_snapshot_per_refresh(procs: Procs) -> None:
     import signal

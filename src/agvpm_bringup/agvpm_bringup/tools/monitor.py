@@ -42,11 +42,14 @@ _STATE_COLOUR = {'OK': '32', 'LIMITED': '33', 'REJECTED': '31', 'STOPPED': '33',
 
 @dataclasses.dataclass
 class TopicStats:
-    """Arrivals of one topic: the latest message, a count, recent arrival times."""
+    """Arrivals of one topic: the latest message, a count, recent arrival times (and the
+    header stamps of messages that have one)."""
 
     last: Any = None
     count: int = 0
     arrivals: collections.deque[float] = dataclasses.field(
+        default_factory=lambda: collections.deque(maxlen=20000))
+    stamps: collections.deque[float | None] = dataclasses.field(
         default_factory=lambda: collections.deque(maxlen=20000))
 
     def add(self, msg: Any, now: float) -> None:
@@ -54,16 +57,28 @@ class TopicStats:
         self.last = msg
         self.count += 1
         self.arrivals.append(now)
+        header = getattr(msg, 'header', None)
+        stamp = getattr(header, 'stamp', None)
+        self.stamps.append(None if stamp is None else stamp.sec + stamp.nanosec * 1e-9)
         while self.arrivals and self.arrivals[0] < now - RATE_WINDOW:
             self.arrivals.popleft()
+            self.stamps.popleft()
 
     def rate(self, now: float) -> float | None:
-        """Messages per second over the arrivals of the last ``RATE_WINDOW`` s [Hz]; None
-        with fewer than two such arrivals."""
-        recent = [t for t in self.arrivals if t >= now - RATE_WINDOW]
-        if len(recent) < 2 or recent[-1] <= recent[0]:
+        """Messages per second over those that arrived in the last ``RATE_WINDOW`` s [Hz];
+        None with fewer than two. Measured over their header stamps when they all have
+        increasing ones: the messages queued until a subscription is matched arrive in one
+        burst (arrival times made a 50 Hz topic look like 30 kHz then)."""
+        recent = [k for k, t in enumerate(self.arrivals) if t >= now - RATE_WINDOW]
+        if len(recent) < 2:
             return None
-        return (len(recent) - 1) / (recent[-1] - recent[0])
+        stamps = [self.stamps[k] for k in recent]
+        first, last = stamps[0], stamps[-1]
+        if first is not None and last is not None and None not in stamps and last > first \
+                and all(b >= a for a, b in zip(stamps, stamps[1:])):
+            return (len(recent) - 1) / (last - first)
+        t0, t1 = self.arrivals[recent[0]], self.arrivals[recent[-1]]
+        return (len(recent) - 1) / (t1 - t0) if t1 > t0 else None
 
     def age(self, now: float) -> float | None:
         """Time since the last arrival [s]; None before the first."""
