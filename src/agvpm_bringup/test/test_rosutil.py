@@ -67,3 +67,10 @@ def test_lists_are_checked_element_by_element() -> None:
     assert list(msg.pose.covariance) == [0.5] * 36
     with pytest.raises(ValueError, match='expected 36 elements'):
         dict_to_message(odom, {'pose': {'covariance': [0.5] * 35}})
+
+
+def test_a_byte_field_is_a_number() -> None:
+    from diagnostic_msgs.msg import DiagnosticStatus
+    status = DiagnosticStatus(level=DiagnosticStatus.ERROR, name='x')
+    data = message_to_dict(status)
+    assert data['level'] == 2 and data['name'] == 'x'

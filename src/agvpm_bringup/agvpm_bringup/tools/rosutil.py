@@ -31,8 +31,14 @@ def message_class(type_name: str) -> Any:
 def message_to_dict(msg: Any) -> Any:
     """Convert a ROS message (recursively) into plain Python dicts, lists and scalars."""
     if hasattr(msg, 'get_fields_and_field_types'):
-        return {name: message_to_dict(getattr(msg, name))
-                for name in msg.get_fields_and_field_types()}
+        out = {}
+        for name, kind in msg.get_fields_and_field_types().items():
+            value = getattr(msg, name)
+            if kind in ('octet', 'byte') and isinstance(value, bytes) and len(value) == 1:
+                out[name] = value[0]   # one byte (e.g. DiagnosticStatus.level): a number
+            else:
+                out[name] = message_to_dict(value)
+        return out
     if isinstance(msg, (list, tuple)) or type(msg).__name__ == 'ndarray':
         return [message_to_dict(v) for v in msg]
     if isinstance(msg, (bytes, bytearray)):
