@@ -10,10 +10,11 @@ the bag goes to ``<runs-dir>/<UTC timestamp>/bag``). Each is given the parameter
 the launcher's environment, and each line it prints is shown prefixed with ``[name]``
 (coloured on a terminal). Ctrl-C or SIGTERM stops them all: its stop signal to each (SIGTERM
 for the suite's own processes, which they handle as SIGINT; SIGINT for those of a
-``--table``), then SIGTERM, then SIGKILL after timeouts. When one of them exits, the launcher reports which and with
-what code and stops the others (``--respawn NAMES`` restarts those instead, with a growing
-back-off; a maneuver publisher that ends with code 0 has simply finished). ``--only
-agv2,agv3`` starts a subset, e.g. the drivers on another machine of the same ROS domain.
+``--table``), then SIGTERM, then SIGKILL after timeouts. When one of them exits, the
+launcher reports which and with what code and stops the others (``--respawn NAMES``
+restarts those instead, with a growing back-off; a maneuver publisher that ends with code 0
+has simply finished). ``--only agv2,agv3`` starts a subset, e.g. the drivers on another
+machine of the same ROS domain.
 
 A respawned recorder writes a new bag beside the old one: ``<run_dir>/bag`` first, then
 ``<run_dir>/bag.1``, ``bag.2``, ... (the first free name), because the bag writer refuses a

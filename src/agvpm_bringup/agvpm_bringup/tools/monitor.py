@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import itertools
 import dataclasses
 import datetime
 import math
@@ -75,7 +76,7 @@ class TopicStats:
         stamps = [self.stamps[k] for k in recent]
         first, last = stamps[0], stamps[-1]
         if first is not None and last is not None and None not in stamps and last > first \
-                and all(b >= a for a, b in zip(stamps, stamps[1:])):
+                and all(b >= a for a, b in itertools.pairwise(stamps)):
             return (len(recent) - 1) / (last - first)
         t0, t1 = self.arrivals[recent[0]], self.arrivals[recent[-1]]
         return (len(recent) - 1) / (t1 - t0) if t1 > t0 else None
