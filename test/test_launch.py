@@ -457,14 +457,28 @@ def test_a_launch_stopped_while_its_processes_start_prints_no_traceback(
                              'never', '--runs-dir', str(tmp_path / 'runs')],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     assert proc.stdout is not None
-    lines = []
-    for line in proc.stdout:   # the launcher has started every process
-        lines.append(line)
-        if 'started observer' in line:
-            break
-    time.sleep(after)
-    proc.send_signal(signal.SIGINT)
-    out, _ = proc.communicate(timeout=60)
+    lines: list[str] = []
+    try:
+        for line in proc.stdout:   # the launcher has started every process
+            lines.append(line)
+            if 'started observer' in line:
+                break
+        time.sleep(after)
+        proc.send_signal(signal.SIGINT)
+        try:
+            out, _ = proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            tree = subprocess.run(['ps', '-eo', 'pid,ppid,stat,etimes,pcpu,args'],
+                                  capture_output=True, text=True).stdout
+            raise AssertionError('the launch did not stop within 60 s of SIGINT:\n'
+                                 + ''.join(lines) + '\n' + tree) from None
+    finally:
+        if proc.poll() is None:   # never leave a suite behind on the tests' ROS domain
+            import psutil
+            for child in psutil.Process(proc.pid).children(recursive=True):
+                child.kill()
+            proc.kill()
+            proc.communicate(timeout=30)
     out = ''.join(lines) + out
     assert proc.returncode == 0, out
     assert 'Traceback' not in out and 'KeyboardInterrupt' not in out, out
