@@ -68,6 +68,11 @@ def flat_fields(msg_class: Any, prefix: str = '') -> list[tuple[str, str]]:
     return out
 
 
+def _align(pos: int, size: int) -> int:
+    """``pos`` (counted from the end of the encapsulation header) rounded up to ``size``."""
+    return (pos + size - 1) // size * size
+
+
 def _layout(fields: Sequence[tuple[str, str]], lengths: Sequence[int]
             ) -> tuple[dict[str, int], int]:
     """Offset of every field counted from the start of the data (header included; a
@@ -78,7 +83,7 @@ def _layout(fields: Sequence[tuple[str, str]], lengths: Sequence[int]
     strings = iter(lengths)
     for path, kind in fields:
         size = 4 if kind == 'string' else struct.calcsize(_CODES[kind])
-        pos = (pos + size - 1) // size * size
+        pos = _align(pos, size)
         offsets[path] = 4 + pos
         pos += 4 + next(strings) + 1 if kind == 'string' else size
     return offsets, 4 + pos
@@ -254,11 +259,6 @@ class Unpacker:
         return unpacker.unpack_from(data)
 
 
-def _align(pos: int, size: int) -> int:
-    """``pos`` (counted from the end of the encapsulation header) rounded up to ``size``."""
-    return (pos + size - 1) // size * size
-
-
 class JointStatePacker:
     """Little-endian CDR of ``sensor_msgs/JointState`` for fixed joint names and frame id.
 
@@ -324,7 +324,7 @@ def read_joint_state(data: bytes) -> tuple[int, int, list[str], list[float], lis
     at = 16 + length
     if length < 1 or at > size:
         return None
-    at = (at + 3) & ~3
+    at = 4 + _align(at - 4, 4)
     if at + 4 > size:
         return None
     count = _U32.unpack_from(data, at)[0]
@@ -333,7 +333,7 @@ def read_joint_state(data: bytes) -> tuple[int, int, list[str], list[float], lis
         return None
     names = []
     for _ in range(count):
-        at = (at + 3) & ~3
+        at = 4 + _align(at - 4, 4)
         if at + 4 > size:
             return None
         length = _U32.unpack_from(data, at)[0]
@@ -346,13 +346,13 @@ def read_joint_state(data: bytes) -> tuple[int, int, list[str], list[float], lis
         at += 4 + length
     sequences: list[list[float]] = []
     for _ in range(3):
-        at = (at + 3) & ~3
+        at = 4 + _align(at - 4, 4)
         if at + 4 > size:
             return None
         count = _U32.unpack_from(data, at)[0]
         at += 4
         if count:
-            at = 4 + ((at - 4 + 7) & ~7)
+            at = 4 + _align(at - 4, 8)
         if at + 8 * count > size:
             return None
         sequences.append(list(struct.unpack_from(f'<{count}d', data, at)))
