@@ -32,10 +32,11 @@ REST = 0.3  # s at rest before it
 
 
 def _play_async(bench: Bench, msgs: list, start: float, times: np.ndarray,  # type: ignore[type-arg]
-                pause: tuple[int, float] | None = None) -> threading.Thread:
+                pause: tuple[int, float] | None = None,
+                sent: list[float] | None = None) -> threading.Thread:
     """Publish msgs[k] at start + times[k] in a thread (``pause``: (k, s) -- before k, s
     seconds of silence, however late the thread runs; the schedule then resumes from there
-    and the stamps go on)."""
+    and the stamps go on). ``sent`` gets the monotonic time after each publish [s]."""
     def run() -> None:
         shift = 0.0
         for k, (msg, t) in enumerate(zip(msgs, times, strict=True)):
@@ -46,9 +47,33 @@ def _play_async(bench: Bench, msgs: list, start: float, times: np.ndarray,  # ty
             if delay > 0:
                 time.sleep(delay)
             bench.pub.publish(msg)
+            if sent is not None:
+                sent.append(time.monotonic())
     thread = threading.Thread(target=run, daemon=True)
     thread.start()
     return thread
+
+
+def _publisher_stall(sent: list[float], pause_at: int) -> float:
+    """The longest time between two publishes of the test's own stream, but for the planned
+    silence before sample ``pause_at`` [s]: a stall of the test process, not the suite."""
+    gaps = np.diff(np.asarray(sent))
+    if 0 < pause_at <= len(gaps):
+        gaps = np.delete(gaps, pause_at - 1)
+    return float(gaps.max(initial=0.0))
+
+
+def _after_gap(statuses: list, good_stamp: int) -> list[str]:  # type: ignore[type-arg]
+    """The status codes from the command timeout of the silence after the command stamped
+    ``good_stamp`` [ns] on, without the stale commands (the stream comes back on its own
+    clock, 1.5 s late: its samples stamped before the end of the brake, the base's clock,
+    are skipped as stale, then it is blended into). A status of the hold before the stream,
+    still ``command_timeout`` from the episode before, is not that timeout."""
+    at = next((j for j, (_, c, _, _, s) in enumerate(statuses)
+               if c == 'command_timeout' and s >= good_stamp * 1e-9 - 1e-6), None)
+    if at is None:
+        return []
+    return [c for _, c, _, _, _ in statuses[at:] if c != 'stale_command']
 
 
 def _status_times(bench: Bench, since: float) -> list[tuple[float, str, int, str, float]]:
@@ -110,8 +135,10 @@ def _timeout_episode(bench: Bench, q0, R0, tracking) -> dict:  # type: ignore[no
     t0 = time.monotonic()
     k_gap = int(round((REST + DURATION / 4) * 100)) + 1
     ep['good_stamp'] = stamp_ns(msgs[k_gap - 1].header.stamp)
-    thread = _play_async(bench, msgs, t0, back.t, pause=(k_gap, 1.5))
+    sent: list[float] = []
+    thread = _play_async(bench, msgs, t0, back.t, pause=(k_gap, 1.5), sent=sent)
     thread.join()
+    ep['publisher_stall'] = _publisher_stall(sent, k_gap)
     ep['tracked'] = bench.wait_for(lambda: tracking(bench), 10.0)
     bench.wait_for(lambda: _settled(bench), 5.0)
     time.sleep(0.3)
@@ -148,7 +175,8 @@ def runs(tmp_path_factory):  # type: ignore[no-untyped-def]
             bench.wait_for(lambda: _settled(bench), 10.0)
             q0, R0 = held_pose(bench, cfg, q0, R0)
         q0, R0 = held_pose(bench, cfg, q0, R0)
-        for attempt in (1, 2):
+        stalls = []
+        for attempt in (1, 2, 3):
             out['timeout'] = _timeout_episode(bench, q0, R0, tracking)
             out['timeout']['attempt'] = attempt
             good = out['timeout']['good_stamp']
@@ -162,8 +190,15 @@ def runs(tmp_path_factory):  # type: ignore[no-untyped-def]
             speed_at = (math.nan if at is None
                         else abs(at.drive_rate) * cfg.chain.agv.wheel_radius)  # type: ignore[attr-defined]
             tracked_at_gap = abs(speed_at - commanded) < 1e-9 and abs(commanded - TOP) < 0.01
+            stalls.append(out['timeout']['publisher_stall'])
+            out['timeout']['stalls'] = stalls
+            # one timeout, then blend and track: a second timeout in the blend means the
+            # stream paused again for longer than the timeout (a stall of the test's
+            # publisher under load, or of the suite: the attempt's stall says which)
             if tracked_at_gap and after is not None and after.mode == after.MODE_STOP and \
-                    out['timeout']['tracked']:  # type: ignore[attr-defined]
+                    out['timeout']['tracked'] and \
+                    _after_gap(out['timeout']['statuses'], good)[:3] == [
+                        'command_timeout', 'blending', '']:
                 break  # else a load spike (the controller lagged through the silence, ...)
             bench.wait_for(lambda: _settled(bench), 10.0)
             q0, R0 = held_pose(bench, cfg, q0, R0)
@@ -303,10 +338,12 @@ def test_timeout_stops_and_the_stream_blends_back(runs) -> None:  # type: ignore
     assert not nonfinite(rec), nonfinite(rec)
     codes = [c for _, c, _, _, _ in ep['statuses']]
     assert 'command_timeout' in codes, codes
-    # the stream comes back on its own clock, 1.5 s late: its samples stamped before the
-    # end of the brake (the base's clock) are skipped as stale, then it is blended into
-    after = [c for c in codes[codes.index('command_timeout'):] if c != 'stale_command']
-    assert after[:3] == ['command_timeout', 'blending', ''], codes
+    # (the longest pause of the test's publisher in each attempt, but for the planned one)
+    stalls = ', '.join(f'{s * 1e3:.0f} ms' for s in ep['stalls'])
+    assert _after_gap(ep['statuses'], ep['good_stamp'])[:3] == [
+        'command_timeout', 'blending', ''], \
+        (f'publisher stalls {stalls} (command timeout '
+         f'{cfg.governor.command_timeout * 1e3:.0f} ms)', ep['statuses'])
     assert ep['tracked'], codes
     report = []
     for i in AGVS:
@@ -319,11 +356,13 @@ def test_timeout_stops_and_the_stream_blends_back(runs) -> None:  # type: ignore
                       f'{max(v for k, v in worst.items() if k != "presteer"):.3f}')
     acc, acc_max, q_end = _realized(rec, ep['start_ns'])
     err = float(np.linalg.norm(q_end - ep['traj'].q[-1]))
-    timeout = _after(ep['statuses'], -math.inf, 'command_timeout')
+    timeout = next((t, s) for t, c, _, _, s in ep['statuses']
+                   if c == 'command_timeout' and s >= ep['good_stamp'] * 1e-9 - 1e-6)
     blending = _after(ep['statuses'], timeout[0], 'blending')
     blend_time = _after(ep['statuses'], blending[0], '')[1] - blending[1]
     print(f'\ntimeout: blend to TRACK in {blend_time:.2f} s; realised acceleration '
           f'{acc:.2f} (90 %) / {acc_max:.2f} m/s^2 (max, 0.1 s bins); final realised pose '
-          f'{err * 1e3:.2f} mm from the command; attempt {ep["attempt"]}; ' + '; '.join(report))
+          f'{err * 1e3:.2f} mm from the command; attempt {ep["attempt"]} (publisher stalls '
+          f'{stalls}); ' + '; '.join(report))
     assert acc <= cfg.chain.agv_limits.max_acceleration, acc
     assert err < 3e-3
