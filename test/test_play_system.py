@@ -35,8 +35,11 @@ def _pose(store: object, z: float, stamp_ns: int) -> object:
             orientation=t['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0)))
 
 
-def _play(procs: Procs, *args: str) -> subprocess.Popen[str]:
-    return procs.python('agvpm_bringup.tools.play', *args, '--wait-subscribers', '30',
+def _play(procs: Procs, *args: str, controller: bool = False) -> subprocess.Popen[str]:
+    """The player, waiting for the test's subscribers (and the controller if there is one:
+    by default it waits for it whenever it replays /platform/command)."""
+    nodes = () if controller else ('--wait-nodes',)
+    return procs.python('agvpm_bringup.tools.play', *args, '--wait-subscribers', '30', *nodes,
                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
 
@@ -216,14 +219,14 @@ def test_foxglove_written_mcap_file_replays(procs: Procs, tmp_path: pathlib.Path
         [(float(i), i) for i in range(n)]
 
 
-@pytest.mark.xfail(strict=False, reason='the first replay into a fresh controller can lose its '
-                   'first ~170 commands (228 and 239 of 401 seen): the controller stalls on its '
-                   'first commands for longer than its 100-command queue; not yet found')
 def test_a_bag_replays_into_the_running_controller_again_and_again(
         procs: Procs, tmp_path: pathlib.Path) -> None:
     """The README's flow: replay a motion bag into the running suite, then again. The
     player shifts the stamps to the present (the controller refuses stamps that do not
-    increase), keeping their spacing: every command of both replays is executed."""
+    increase), keeping their spacing: every command of both replays is executed. The player
+    waits for the controller's subscription: a player that started once the observer's was
+    matched lost the first 95-173 commands (the suite's processes are found one by one, each
+    at its next DDS announcement)."""
     from agvpm_msgs.msg import MotionBaseStatus
 
     from agvpm_testing import RosProbe
@@ -237,7 +240,7 @@ def test_a_bag_replays_into_the_running_controller_again_and_again(
                               60.0), procs.log(launch)
         received = 0
         for replay in (1, 2):
-            player = _play(procs, str(bag))
+            player = _play(procs, str(bag), controller=True)
             _, err = player.communicate(timeout=120)
             assert player.returncode == 0, err
             assert 'published 401 messages' in err, err
@@ -260,3 +263,97 @@ def test_a_bag_replays_into_the_running_controller_again_and_again(
             assert last.commands_rejected <= 3 * (replay - 1), refused
     finally:
         probe.close()
+
+
+class _FakePublisher:
+    """Matched subscriptions as a function of the time since the start [s]."""
+
+    def __init__(self, start: float, schedule: list[tuple[float, int]]) -> None:
+        self.start, self.schedule = start, schedule
+
+    def get_subscription_count(self) -> int:
+        now = time.monotonic() - self.start
+        return max([n for t, n in self.schedule if t <= now], default=0)
+
+
+class _FakeNode:
+    def __init__(self, pub: _FakePublisher, names: list[tuple[float, str]]) -> None:
+        self.pub, self.names = pub, names
+
+    def count_subscribers(self, topic: str) -> int:
+        return self.pub.get_subscription_count()
+
+    def get_subscriptions_info_by_topic(self, topic: str) -> list[object]:
+        now = time.monotonic() - self.pub.start
+
+        class Info:
+            def __init__(self, name: str) -> None:
+                self.node_namespace, self.node_name = '/', name
+        return [Info(n) for t, n in self.names if t <= now]
+
+
+def _wait(schedule: list[tuple[float, int]], names: list[tuple[float, str]],
+          nodes: tuple[str, ...], timeout: float, settle: float) -> tuple[float, list[str]]:
+    from agvpm_bringup.tools.play import Player, PlayTopic
+    start = time.monotonic()
+    pub = _FakePublisher(start, schedule)
+    player = object.__new__(Player)
+    player.node = _FakeNode(pub, names)
+    topic = object.__new__(PlayTopic)
+    topic.publisher, topic.target = pub, '/platform/command'
+    player.topics = {'/platform/command': topic}
+    player._clock_pub = None
+    absent = player.wait_for_subscribers(timeout, settle, nodes)
+    return time.monotonic() - start, absent
+
+
+def test_the_player_waits_until_the_subscriptions_settle() -> None:
+    """The subscriptions of a running graph are found one by one, up to the DDS announcement
+    period apart: a second subscriber found 0.6 s after the first restarts the settle time
+    (so the settle time must be longer than the period: the default 1.5 s, for 1 s), a named
+    node is waited for, and what never came is reported."""
+    import xml.etree.ElementTree as ET
+
+    from agvpm_bringup.tools.launch import fastdds_profile_file
+    from agvpm_bringup.tools.play import SETTLE
+    ns = {'f': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+    period = ET.parse(fastdds_profile_file()).find('.//f:leaseAnnouncement', ns)
+    assert period is not None
+    seconds = float(period.findtext('f:sec', '0', ns)) + \
+        float(period.findtext('f:nanosec', '0', ns)) * 1e-9
+    assert 0.0 < seconds < SETTLE, (seconds, SETTLE)
+    # one subscriber at 0.1 s, the second at 0.7 s: ready 0.8 s after the second
+    took, absent = _wait([(0.1, 1), (0.7, 2)], [], (), 5.0, 0.8)
+    assert absent == [] and 1.5 <= took < 2.1, took
+    # the controller's subscription (named) comes last
+    took, absent = _wait([(0.0, 1), (0.3, 2)],
+                         [(0.0, 'platform_observer'), (0.9, 'motion_base_controller')],
+                         ('/motion_base_controller',), 5.0, 0.2)
+    assert absent == [] and 1.1 <= took < 1.6, took
+    # never there: the timeout, and what is missing
+    took, absent = _wait([(0.0, 1)], [(0.0, 'platform_observer')],
+                         ('/motion_base_controller',), 0.6, 0.2)
+    assert absent == ['node /motion_base_controller'] and 0.6 <= took < 1.0, (took, absent)
+    took, absent = _wait([], [], (), 0.4, 0.2)
+    assert absent == ['a subscriber of /platform/command'], absent
+
+
+def test_the_player_waits_for_the_controller_by_default(procs: Procs,
+                                                       tmp_path: pathlib.Path) -> None:
+    """Replaying /platform/command without a controller: the player waits for it for
+    --wait-subscribers, says it did not come, and plays to the subscribers there are."""
+    store = typestore()
+    n = 20
+    bag = tmp_path / 'commands'
+    write_rosbags_bag(bag, [('/platform/command', 'agvpm_msgs/msg/PlatformCommand',
+                             T0 + i * 10_000_000, platform_command(store, float(i)))
+                            for i in range(n)], store)
+    got = start_receiver(procs, '/platform/command', 'agvpm_msgs/msg/PlatformCommand', n)
+    t0 = time.monotonic()
+    player = procs.python('agvpm_bringup.tools.play', str(bag), '--wait-subscribers', '3',
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    _, err = player.communicate(timeout=60)
+    assert player.returncode == 0, err
+    assert time.monotonic() - t0 >= 3.0
+    assert 'warning: no node /motion_base_controller after 3 s: playing anyway' in err, err
+    assert len(receiver_output(got)) == n

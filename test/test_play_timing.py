@@ -34,7 +34,7 @@ def test_replayed_spacing_matches_the_bag(procs: Procs, tmp_path: pathlib.Path,
                       store)
     got = start_receiver(procs, '/platform/command', 'agvpm_msgs/msg/PlatformCommand', n)
     player = procs.python('agvpm_bringup.tools.play', str(bag), '--rate', str(rate),
-                          '--wait-subscribers', '30', stdout=subprocess.PIPE,
+                          '--wait-subscribers', '30', '--wait-nodes', stdout=subprocess.PIPE,
                           stderr=subprocess.PIPE)
     _, err = player.communicate(timeout=90)
     assert player.returncode == 0, err

@@ -41,6 +41,18 @@
 
     <participant profile_name="agvpm_udp_loopback_participant" is_default_profile="true">
       <rtps>
+        <builtin>
+          <discovery_config>
+            <!-- announce every 1 s instead of Fast DDS's 3 s: a process that joins the
+                 running suite (a player, a monitor) finds each of its processes only at that
+                 process's next periodic announcement (measured: 0-3.0 s with 3 s, 0-1.0 s
+                 with 1 s); tools that wait for the graph to settle wait that long. The cost
+                 is one small datagram per peer and second. -->
+            <leaseAnnouncement>
+              <sec>1</sec>
+            </leaseAnnouncement>
+          </discovery_config>
+        </builtin>
         <useBuiltinTransports>false</useBuiltinTransports>
         <userTransports>
           <transport_id>agvpm_udp_loopback</transport_id>

@@ -1,7 +1,8 @@
 """``agvpm play``: replay a bag (rosbag2 directory with MCAP storage, or a ``.mcap`` file).
 
 Usage: ``agvpm play BAG [--rate X] [--start-offset S] [--loop] [--topics T ...]
-[--remap FROM:=TO ...] [--clock [HZ]] [--original-stamps] [--wait-subscribers S]``.
+[--remap FROM:=TO ...] [--clock [HZ]] [--original-stamps] [--wait-subscribers S]
+[--settle S] [--wait-nodes [NODE ...]]``.
 Without ``--topics`` it replays the suite's input topics ``/platform/command``
 (agvpm_msgs/msg/PlatformCommand) and ``/platform/pose`` (geometry_msgs/msg/PoseStamped) that
 the bag holds. Messages go out with their original spacing: each one at
@@ -51,6 +52,11 @@ DEFAULT_TOPICS = {
     '/platform/pose': 'geometry_msgs/msg/PoseStamped',
 }
 PUBLISHER_DEPTH = 5000
+#: s the matched subscriptions must stay unchanged before the replay starts: longer than the
+#: DDS announcement period of the suite's Fast DDS profile (1 s)
+SETTLE = 1.5
+#: the node waited for when a replayed topic is one of DEFAULT_TOPICS
+CONTROLLER_NODE = '/motion_base_controller'
 
 
 @dataclasses.dataclass
@@ -248,27 +254,55 @@ class Player:
         self._recorded0 = 0
         self._paused_ns = 0
 
-    def wait_for_subscribers(self, timeout: float, settle: float = 0.3) -> None:
+    def wait_for_subscribers(self, timeout: float, settle: float = SETTLE,
+                             nodes: tuple[str, ...] = ()) -> list[str]:
         """Wait up to ``timeout`` s until every publisher (``/clock`` too) is matched with a
-        subscriber, and with every subscription the ROS graph lists for its topic, for
-        ``settle`` s on end: the readers of a running graph are matched one by one (the
-        observer's may be matched before the controller's, whose first commands would then
-        be lost)."""
+        subscriber and with every subscription the ROS graph lists for its topic, each of
+        ``nodes`` (``/namespace/name``) subscribes one of the replayed topics, and all of
+        that stayed so for ``settle`` s. What is still missing at the end is returned.
+
+        The subscriptions of a running graph are found one by one, each within the DDS
+        announcement period of its process (1 s with the suite's Fast DDS profile, 3 s with
+        Fast DDS's defaults): the observer's may be matched a second before the
+        controller's, whose first commands would then be lost. ``settle`` longer than that
+        period lets the graph complete."""
         deadline = time.monotonic() + timeout
         pubs = [(t.publisher, t.target) for t in self.topics.values()]
         if self._clock_pub is not None:
             pubs.append((self._clock_pub, '/clock'))
-        ready_since: float | None = None
-        while time.monotonic() < deadline:
-            ready = all(0 < p.get_subscription_count() and self.node.count_subscribers(topic)
-                        <= p.get_subscription_count() for p, topic in pubs)
+        targets = [t.target for t in self.topics.values()]
+
+        def missing() -> tuple[list[str], tuple[int, ...]]:
+            out, seen = [], []
+            for p, topic in pubs:
+                matched = p.get_subscription_count()
+                seen.append(matched)
+                if matched == 0:
+                    out.append(f'a subscriber of {topic}')
+                elif self.node.count_subscribers(topic) > matched:
+                    out.append(f'every subscriber of {topic}')
+            if nodes:
+                subscribed = {f'{i.node_namespace.rstrip("/")}/{i.node_name}'
+                              for topic in targets
+                              for i in self.node.get_subscriptions_info_by_topic(topic)}
+                out += [f'node {n}' for n in nodes if n not in subscribed]
+            return out, tuple(seen)
+
+        since: float | None = None
+        last: tuple[int, ...] | None = None
+        absent: list[str] = []
+        while True:
+            absent, seen = missing()
             now = time.monotonic()
-            if not ready:
-                ready_since = None
-            elif ready_since is None:
-                ready_since = now
-            elif now - ready_since >= settle:
-                return
+            if absent:
+                since = None
+            elif seen != last or since is None:
+                since = now
+            elif now - since >= settle:
+                return []
+            last = seen
+            if now >= deadline:
+                return absent
             time.sleep(0.02)
 
     def bag_time_ns(self, now_ns: int) -> int:
@@ -375,12 +409,24 @@ def main(argv: list[str] | None = None) -> int:
     stamps.add_argument('--restamp', action='store_true',
                         help='shift the header stamps to start at the current time (the '
                         'default without --clock)')
-    parser.add_argument('--wait-subscribers', type=float, default=2.0, metavar='S',
-                        help='wait up to S s for a subscriber on every topic (and /clock) '
-                        'before starting')
+    parser.add_argument('--wait-subscribers', type=float, default=10.0, metavar='S',
+                        help='wait up to S s (default 10; 0: not at all) for a subscriber on '
+                        'every topic (and /clock), every subscriber the ROS graph lists and '
+                        'the --wait-nodes, unchanged for --settle s, before starting; then '
+                        'it starts anyway, with a warning')
+    parser.add_argument('--settle', type=float, default=SETTLE, metavar='S',
+                        help=f'how long the matched subscribers must stay unchanged (default '
+                        f'{SETTLE:g} s, longer than the 1 s DDS announcement period of the '
+                        f"suite's profile; give 3.5 with Fast DDS's defaults)")
+    parser.add_argument('--wait-nodes', nargs='*', metavar='NODE',
+                        help=f'nodes that must subscribe a replayed topic before the replay '
+                        f'starts (default: {CONTROLLER_NODE} when /platform/command or '
+                        f'/platform/pose is replayed; no names: none)')
     args = parser.parse_args(argv)
-    if args.rate <= 0 or args.start_offset < 0 or args.clock < 0 or args.wait_subscribers < 0:
-        parser.error('--rate must be > 0; --start-offset, --clock, --wait-subscribers >= 0')
+    if args.rate <= 0 or args.start_offset < 0 or args.clock < 0 or args.wait_subscribers < 0 \
+            or args.settle < 0:
+        parser.error('--rate must be > 0; --start-offset, --clock, --wait-subscribers, '
+                     '--settle >= 0')
     try:
         remaps = parse_remaps(args.remap)
         bag = Bag(args.bag)
@@ -402,7 +448,17 @@ def main(argv: list[str] | None = None) -> int:
         player = Player(node, bag, topics, rate=args.rate, start_offset=args.start_offset,
                         loop=args.loop, clock_hz=args.clock,
                         restamp=args.restamp or not (args.original_stamps or args.clock))
-        player.wait_for_subscribers(args.wait_subscribers)
+        if args.wait_nodes is not None:
+            nodes = tuple('/' + n.lstrip('/') for n in args.wait_nodes)
+        else:
+            nodes = (CONTROLLER_NODE,) if any(t.target in DEFAULT_TOPICS for t in topics) \
+                else ()
+        if args.wait_subscribers > 0:
+            absent = player.wait_for_subscribers(args.wait_subscribers, args.settle, nodes)
+            if absent:
+                print(f'agvpm play: warning: no {", ".join(absent)} after '
+                      f'{args.wait_subscribers:g} s: playing anyway', file=sys.stderr,
+                      flush=True)
         if player.keyboard.enabled:
             print(f'agvpm play: playing {bag.path} ({sum(t.count for t in topics)} messages, '
                   f'{(bag.end_ns - bag.start_ns) * 1e-9:.1f} s); space pauses and resumes',
