@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+import time
 
 import pytest
 
@@ -66,3 +67,24 @@ def test_type_crosses_dds_between_two_processes(procs: Procs, type_name: str) ->
     assert echo.returncode == 0, err
     got = json.loads(out.splitlines()[0])
     assert _subset(SAMPLES[type_name], got), got
+
+
+def test_pub_waits_for_the_controller_of_a_command(procs: Procs) -> None:
+    """``agvpm pub`` of a /platform/command without a controller: it waits for it for
+    --wait-subscribers, says so, and publishes to the subscriber there is; with
+    ``--wait-nodes`` and no names it does not wait for it."""
+    from test_bag_support import receiver_output, start_receiver
+    values = json.dumps({'pose': {'position': {'z': 0.16}, 'orientation': {'w': 1.0}}})
+    for extra, warned in (((), True), (('--wait-nodes',), False)):
+        got = start_receiver(procs, '/platform/command', 'agvpm_msgs/msg/PlatformCommand', 1)
+        t0 = time.monotonic()
+        pub = procs.python('agvpm_bringup.tools.pub', '/platform/command',
+                           'agvpm_msgs/msg/PlatformCommand', values, '--count', '1',
+                           '--wait-subscribers', '3', *extra, stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE)
+        _, err = pub.communicate(timeout=60)
+        assert pub.returncode == 0, err
+        warning = 'warning: no node /motion_base_controller after 3 s: publishing anyway'
+        assert (warning in err) == warned, err
+        assert time.monotonic() - t0 >= 3.0 or not warned
+        assert len(receiver_output(got)) == 1

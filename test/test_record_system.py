@@ -82,7 +82,7 @@ def _publish(procs: Procs, topic: str, type_name: str, values: dict[str, object]
              count: int = N, wait: float = 30.0) -> subprocess.Popen[str]:
     return procs.python('agvpm_bringup.tools.pub', topic, type_name, json.dumps(values),
                         '--rate', str(RATE), '--count', str(count), '--wait-subscribers',
-                        str(wait), stdout=subprocess.DEVNULL)
+                        str(wait), '--wait-nodes', stdout=subprocess.DEVNULL)
 
 
 def _field(msg: object, path: tuple[str, ...]) -> object:
@@ -224,11 +224,12 @@ def test_signals_during_the_stop_never_cut_the_bag(procs: Procs,
     rec = _start_recorder(procs, tmp_path, '-o', str(bag), '/platform/command')
     t, values, *_ = SAMPLES['/platform/command']
     procs.python('agvpm_bringup.tools.pub', '/platform/command', t, json.dumps(values),
-                 '--rate', '200', '--wait-subscribers', '30', stdout=subprocess.DEVNULL)
+                 '--rate', '200', '--wait-subscribers', '30', '--wait-nodes',
+                 stdout=subprocess.DEVNULL)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and 'recording /platform/command' not in _log(tmp_path):
         time.sleep(0.05)
-    time.sleep(1.5)                      # a chunk or two of messages
+    time.sleep(1.5 + 1.5)                # pub's settle time, then a chunk or two of messages
     rec.send_signal(signal.SIGINT)
     time.sleep(0.3)                      # in the final drain: the publisher goes on
     sent = time.monotonic()

@@ -44,7 +44,8 @@ from rosgraph_msgs.msg import Clock
 
 from agvpm_bringup.tools.bagio import BagError, msgdef
 from agvpm_bringup.tools.bagio.reader import Bag
-from agvpm_bringup.tools.rosutil import message_class
+from agvpm_bringup.tools.rosutil import (CONTROLLER_NODE, SETTLE, message_class,
+                                          wait_for_subscriptions)
 
 # The suite's input topics (suite.md: published by "user / player") and their types.
 DEFAULT_TOPICS = {
@@ -52,11 +53,6 @@ DEFAULT_TOPICS = {
     '/platform/pose': 'geometry_msgs/msg/PoseStamped',
 }
 PUBLISHER_DEPTH = 5000
-#: s the matched subscriptions must stay unchanged before the replay starts: longer than the
-#: DDS announcement period of the suite's Fast DDS profile (1 s)
-SETTLE = 1.5
-#: the node waited for when a replayed topic is one of DEFAULT_TOPICS
-CONTROLLER_NODE = '/motion_base_controller'
 
 
 @dataclasses.dataclass
@@ -259,51 +255,12 @@ class Player:
         """Wait up to ``timeout`` s until every publisher (``/clock`` too) is matched with a
         subscriber and with every subscription the ROS graph lists for its topic, each of
         ``nodes`` (``/namespace/name``) subscribes one of the replayed topics, and all of
-        that stayed so for ``settle`` s. What is still missing at the end is returned.
-
-        The subscriptions of a running graph are found one by one, each within the DDS
-        announcement period of its process (1 s with the suite's Fast DDS profile, 3 s with
-        Fast DDS's defaults): the observer's may be matched a second before the
-        controller's, whose first commands would then be lost. ``settle`` longer than that
-        period lets the graph complete."""
-        deadline = time.monotonic() + timeout
+        that stayed so for ``settle`` s (see ``rosutil.wait_for_subscriptions``). What is
+        still missing at the end is returned."""
         pubs = [(t.publisher, t.target) for t in self.topics.values()]
         if self._clock_pub is not None:
             pubs.append((self._clock_pub, '/clock'))
-        targets = [t.target for t in self.topics.values()]
-
-        def missing() -> tuple[list[str], tuple[int, ...]]:
-            out, seen = [], []
-            for p, topic in pubs:
-                matched = p.get_subscription_count()
-                seen.append(matched)
-                if matched == 0:
-                    out.append(f'a subscriber of {topic}')
-                elif self.node.count_subscribers(topic) > matched:
-                    out.append(f'every subscriber of {topic}')
-            if nodes:
-                subscribed = {f'{i.node_namespace.rstrip("/")}/{i.node_name}'
-                              for topic in targets
-                              for i in self.node.get_subscriptions_info_by_topic(topic)}
-                out += [f'node {n}' for n in nodes if n not in subscribed]
-            return out, tuple(seen)
-
-        since: float | None = None
-        last: tuple[int, ...] | None = None
-        absent: list[str] = []
-        while True:
-            absent, seen = missing()
-            now = time.monotonic()
-            if absent:
-                since = None
-            elif seen != last or since is None:
-                since = now
-            elif now - since >= settle:
-                return []
-            last = seen
-            if now >= deadline:
-                return absent
-            time.sleep(0.02)
+        return wait_for_subscriptions(self.node, pubs, timeout, settle, nodes)
 
     def bag_time_ns(self, now_ns: int) -> int:
         """Bag time being replayed at monotonic time ``now_ns``."""

@@ -5,7 +5,66 @@ from __future__ import annotations
 import importlib
 import math
 import re
+import time
+from collections.abc import Sequence
 from typing import Any
+
+#: s the matched subscriptions must stay unchanged before a tool publishes into a running
+#: graph: longer than the DDS announcement period of the suite's Fast DDS profile (1 s)
+SETTLE = 1.5
+#: the controller, waited for by tools that publish its input topics
+CONTROLLER_NODE = '/motion_base_controller'
+#: the controller's input topics
+CONTROLLER_INPUTS = ('/platform/command', '/platform/pose')
+
+
+def wait_for_subscriptions(node: Any, pubs: Sequence[tuple[Any, str]], timeout: float,
+                           settle: float = SETTLE, nodes: Sequence[str] = ()) -> list[str]:
+    """Wait up to ``timeout`` s until every publisher of ``pubs`` (``(publisher, topic)``)
+    is matched with a subscriber and with every subscription the ROS graph lists for its
+    topic, each of ``nodes`` (``/namespace/name``) subscribes one of the topics, and all of
+    that stayed so for ``settle`` s; return what is still missing at the end (empty: ready).
+
+    A process that joins a running graph finds the other processes one by one, each at its
+    next DDS announcement (every 1 s with the suite's Fast DDS profile, 3 s with Fast DDS's
+    defaults): the observer's subscription may be matched a second before the
+    controller's, whose first commands would then be lost. A ``settle`` longer than that
+    period lets the graph complete; ``nodes`` makes sure of the one that matters.
+    """
+    deadline = time.monotonic() + timeout
+    topics = sorted({topic for _, topic in pubs})
+
+    def missing() -> tuple[list[str], tuple[int, ...]]:
+        out, seen = [], []
+        for pub, topic in pubs:
+            matched = pub.get_subscription_count()
+            seen.append(matched)
+            if matched == 0:
+                out.append(f'a subscriber of {topic}')
+            elif node.count_subscribers(topic) > matched:
+                out.append(f'every subscriber of {topic}')
+        if nodes:
+            subscribed = {f'{i.node_namespace.rstrip("/")}/{i.node_name}'
+                          for topic in topics
+                          for i in node.get_subscriptions_info_by_topic(topic)}
+            out += [f'node {n}' for n in nodes if n not in subscribed]
+        return out, tuple(seen)
+
+    since: float | None = None
+    last: tuple[int, ...] | None = None
+    while True:
+        absent, seen = missing()
+        now = time.monotonic()
+        if absent:
+            since = None
+        elif seen != last or since is None:
+            since = now
+        elif now - since >= settle:
+            return []
+        last = seen
+        if now >= deadline:
+            return absent
+        time.sleep(0.02)
 
 
 def message_class(type_name: str) -> Any:
