@@ -254,13 +254,11 @@ def test_a_bag_replays_into_the_running_controller_again_and_again(
             # the start of a replay); the rest of each replay must arrive
             assert last.commands_received - received >= 0.9 * 401, (replay, last)
             received = last.commands_received
-            # none refused for its stamp (the recorded stamps, repeated, would all be:
-            # stamp_not_increasing). The second replay starts 1.4 m from where the first
-            # left the platform and blends into it; a blend sample may be refused on its own
-            # merits (seen: one 'unreachable'), which is not what this test is about.
+            # none refused (the recorded stamps, repeated, would all be: stamp_not_increasing;
+            # the second replay starts 1.41 m away and 4 cm lower than where the first left
+            # the platform, and the blend into it must stay in reach)
             refused = {m.code for m in probe.get('/platform/status') if m.state == 2}
-            assert not {c for c in refused if c.startswith('stamp')}, refused
-            assert last.commands_rejected <= 3 * (replay - 1), refused
+            assert last.commands_rejected == 0, refused
     finally:
         probe.close()
 

@@ -26,7 +26,10 @@ library chain, and commits it only when the controller reports it executed
   feed-forward. Linearised it is a critically damped third-order filter (triple pole at
   ``-blend_frequency``); the relative speed, the correction acceleration and the correction
   jerk are clipped (``blend_max_speed``, ``blend_max_acceleration``, ``blend_max_jerk`` and
-  their angular twins). When pose, twist and acceleration agree with the command within
+  their angular twins), the relative speed in two channels as the brake's: horizontal and
+  vertical (a large horizontal offset must not leave a small vertical one to shrink at a
+  crawl while the command's own climb carries the platform out of reach).
+  When pose, twist and acceleration agree with the command within
   tolerances the governor proposes the command itself (-> ``TRACK``); the controller takes
   it only if its AGV setpoints follow the last ones within the setpoint limits (see
   :class:`agvpm_bringup.safety.SetpointLimiter`), else it takes the blend sample
@@ -94,7 +97,8 @@ class GovernorParams:
     blend_frequency : float
         Triple pole of the linearised blend back into the command [rad/s].
     blend_max_speed : float
-        Largest velocity of the blend relative to the command's [m/s].
+        Largest velocity of the blend relative to the command's, in each of two channels:
+        horizontal (as a vector) and vertical [m/s].
     blend_max_angular_speed : float
         Largest angular velocity of the blend relative to the command's [rad/s].
     blend_max_acceleration : float
@@ -280,6 +284,22 @@ def _norm(x: FloatArray) -> float:
 def _clip_norm(x: FloatArray, limit: float) -> FloatArray:
     n = _norm(x)
     return x * (limit / n) if n > limit else x
+
+
+def _clip_channels(x: FloatArray, limit: float) -> FloatArray:
+    """``x`` (world frame) clipped to ``limit`` in two channels, as the brake's: the
+    horizontal part as a vector, the vertical on its own. (One clip for all three would let
+    a large horizontal offset take the whole budget, and a small vertical one would then
+    shrink at a crawl while the command's own vertical motion carries the platform out of
+    the workspace, which is narrow vertically and unbounded horizontally.) Used for the
+    blend's relative speed; its correction acceleration and jerk stay clipped as vectors
+    (once the speed is saturated they are small, and the AGV limits are on their norm)."""
+    h = math.hypot(float(x[0]), float(x[1]))
+    z = float(x[2])
+    if h <= limit and abs(z) <= limit:
+        return x
+    k = limit / h if h > limit else 1.0
+    return np.array([x[0] * k, x[1] * k, max(-limit, min(limit, z))])
 
 
 def stop_substep(v: FloatArray, a: FloatArray, deceleration: float, jerk: float, h: float
@@ -591,7 +611,7 @@ class Governor:
             v_c = cmd.v + back * (cmd.a + 0.5 * back * j_c)
             a_c = cmd.a + back * j_c
             # position -> velocity -> acceleration -> jerk, each correction clipped
-            v_d = v_c + _clip_norm(k_pos * (q_c - q), p.blend_max_speed)
+            v_d = v_c + _clip_channels(k_pos * (q_c - q), p.blend_max_speed)
             a_d = a_c + _clip_norm(k_vel * (v_d - v), p.blend_max_acceleration)
             jerk = j_c + _clip_norm(k_acc * (a_d - a), p.blend_max_jerk)
             q = q + h * (v + h * (0.5 * a + h * jerk / 6.0))

@@ -50,7 +50,7 @@
       stop_jerk: 20.0             # soft stop: rate of change of the acceleration [m/s^3]
       stop_angular_jerk: 80.0     # soft stop: ... of the angular acceleration [rad/s^3]
       blend_frequency: 6.0        # blend back into the command stream: triple pole [rad/s]
-      blend_max_speed: 0.2        # [m/s] relative to the command's
+      blend_max_speed: 0.2        # [m/s] relative to the command's (horizontal, vertical)
       blend_max_angular_speed: 0.5  # [rad/s] relative to the command's
       blend_max_acceleration: 1.0 # [m/s^2] on top of the command's
       blend_max_angular_acceleration: 4.0  # [rad/s^2]

@@ -218,6 +218,41 @@ def test_blend_converges_without_jump() -> None:
     assert max_angular_jerk <= p.blend_max_angular_jerk * (1 + 1e-9)
 
 
+def test_blend_corrects_height_on_its_own_channel() -> None:
+    """A stream that starts 1.41 m away horizontally and 4 cm lower: the height error is
+    taken out on its own (at up to blend_max_speed), not at the 3 % of the correction speed
+    a single clip of the whole offset would leave it (that carried the replayed paper
+    maneuver out of the workspace: the command's own climb plus the untaken 4 cm)."""
+    p = GovernorParams()
+    g = Governor(p)
+    g.start_at(np.array([1.0, 1.0, 0.11]), np.eye(3), 0.0)
+    assert g.mode == Mode.HOLD
+    q0 = np.array([0.0, 0.0, 0.15])
+    v_c = np.array([0.0, 0.0, 0.01])  # the command climbs slowly
+    dt = 0.01
+    prev = g.executed
+    worst_h = worst_z = 0.0
+    for k in range(1, 201):  # 2 s
+        t = k * dt
+        cmd = PlatformMotion(t, q0 + v_c * t, np.eye(3), v_c, np.zeros(3), np.zeros(3),
+                             np.zeros(3))
+        m = g.on_command(cmd)
+        assert m is not None
+        g.accepted(m)
+        rel = m.v - cmd.v  # the blend's velocity relative to the command's
+        worst_h = max(worst_h, math.hypot(rel[0], rel[1]))
+        worst_z = max(worst_z, abs(rel[2]))
+        prev = m
+    # each channel within the limit (the horizontal one at it: its offset is large; the
+    # clip is on the velocity demand, which the velocity loop follows within 1 %)
+    assert 0.9 * p.blend_max_speed < worst_h <= 1.01 * p.blend_max_speed
+    assert worst_z <= 1.01 * p.blend_max_speed
+    err = prev.q - (q0 + v_c * 2.0)
+    assert math.hypot(err[0], err[1]) > 0.9  # still far horizontally
+    assert abs(err[2]) < 2e-3, err  # but at the command's height
+    # (one clip of the whole offset: 0.2 m/s * 0.04 / 1.41, about 6 mm/s: 3 cm left)
+
+
 def test_first_command_at_rest_tracks_and_moving_one_blends() -> None:
     g = Governor(GovernorParams())
     first = _motion(5.0)

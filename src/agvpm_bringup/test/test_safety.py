@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import pathlib
 
 import numpy as np
 import pytest
@@ -661,3 +662,60 @@ def test_all_finite_finds_one_bad_number_in_any_published_field(bad):
             value = np.array(getattr(ref, name), dtype=float)
             value.reshape(-1)[index] = bad
             assert not dataclasses.replace(ref, **{name: value}).all_finite(), (name, index)
+
+
+def test_a_bag_replayed_twice_is_blended_into_without_a_refusal() -> None:
+    """The README's flow offline: the paper's maneuver-1 bag through the Supervisor, 2 s of
+    silence (command timeout, brake, hold), then the bag again, restamped to the present as
+    ``agvpm play`` does. The second replay starts 1.41 m away and 4 cm lower than where the
+    first left the platform; the blend takes the height error out on its own channel and
+    nothing is refused (with one clip of the whole offset the platform was carried to
+    z = 0.20 m, out of reach, and refused)."""
+    import struct
+
+    from agvpm_bringup import conversions as conv
+    from agvpm_bringup.tools.bagio.reader import Bag
+    sup = Supervisor(CONFIG, 100.0)
+    bag = Bag(str(pathlib.Path(__file__).resolve().parents[3] / 'bags' / 'paper_maneuver_1'))
+    msgs = [d for _n, _log, _p, d in bag.messages(['/platform/command'])]
+    assert len(msgs) == 401
+
+    def stamp(d: bytes) -> int:
+        sec, nsec = struct.unpack_from('<iI', d, 4)
+        return sec * 10**9 + nsec
+
+    first = stamp(msgs[0])
+    tick = 100.0
+
+    def replay(offset_ns: int, wall0: float) -> tuple[list[str], float]:
+        nonlocal tick
+        refused = []
+        for d in msgs:
+            s = stamp(d) + offset_ns
+            wall = wall0 + (stamp(d) - first) * 1e-9
+            while tick + 0.01 <= wall:
+                tick += 0.01
+                sup.tick(tick)
+            b = bytearray(d)
+            struct.pack_into('<iI', b, 4, *divmod(s, 10**9))
+            arrays, has_jerk, _ = conv.command_wire(bytes(b))
+            stamp_ns, q, quat, vectors = arrays
+            rejected = sup.rejected
+            sup.command(stamp_ns, q, quat, vectors,
+                        lambda unit, a=arrays, j=has_jerk: conv.arrays_motion(a, unit, j), wall)
+            if sup.rejected != rejected:
+                refused.append(sup.code)
+        return refused, wall
+
+    refused, wall = replay(0, 100.0)
+    assert refused == []
+    for _ in range(200):  # 2 s of silence
+        tick += 0.01
+        sup.tick(tick)
+    assert sup.code == 'command_timeout' and sup.governor.mode == Mode.HOLD
+    held = sup.governor.executed.q.copy()
+    start = conv.command_wire(msgs[0])[0][1]
+    offset = start - held
+    assert math.hypot(offset[0], offset[1]) > 1.0 and abs(offset[2]) > 0.03, offset
+    refused, _ = replay(int((tick + 1.0 - 100.0) * 1e9), tick + 1.0)
+    assert refused == [], refused
