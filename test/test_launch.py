@@ -319,6 +319,34 @@ def test_children_get_the_environment(procs: Procs, tmp_path: pathlib.Path,
     assert launch.finish() == 0
 
 
+def test_a_program_that_is_not_there_is_one_line_and_stops_the_rest(
+        procs: Procs, tmp_path: pathlib.Path, reaper: Callable) -> None:
+    """The programs start through a small exec shim (the death signal): a missing one is
+    still found before anything of it starts, named in one line, and ends the launch."""
+    table = [standin('a'), {'name': 'ghost', 'cmd': [str(tmp_path / 'no_such_program')]}]
+    launch = Launch(procs, tmp_path, table)
+    assert launch.finish() == 1
+    launch.wait_for(r'^\[launch\] +error: cannot start ghost: .*no_such_program not found')
+    launch.wait_for(r'^\[launch\] +a stopped')
+    assert 'Traceback' not in launch.text()
+
+
+def test_a_child_runs_as_itself_through_the_shim(procs: Procs, tmp_path: pathlib.Path,
+                                                reaper: Callable) -> None:
+    """The shim execs the program in its place: the child the launcher reports is the
+    program, with the table's command line (test_children_die_with_a_killed_launcher
+    checks the death signal it set)."""
+    launch = Launch(procs, tmp_path, [standin('a')])
+    launch.wait_for(r'ready a')
+    (child,) = descendants(launch.proc.pid)
+    reaper([child])
+    assert child.cmdline()[1:3] == ['-c', STANDIN], child.cmdline()
+    started = launch.wait_for(r'started a \(pid \d+\)')[0]
+    assert f'(pid {child.pid})' in started, started
+    os.kill(launch.proc.pid, signal.SIGINT)
+    assert launch.finish() == 0
+
+
 def test_stops_a_real_ros_node(procs: Procs, tmp_path: pathlib.Path,
                                reaper: Callable) -> None:
     table = [{'name': 'echo', 'cmd': ['{python}', '-m', 'agvpm_bringup.tools.echo', '/x',

@@ -45,7 +45,6 @@ publisher failed; 2 for usage errors.
 from __future__ import annotations
 
 import argparse
-import ctypes
 import dataclasses
 import datetime
 import importlib.util
@@ -53,6 +52,7 @@ import json
 import os
 import pathlib
 import shlex
+import shutil
 import signal
 import subprocess
 import sys
@@ -413,21 +413,30 @@ def _group_alive(pgid: int) -> bool:
     return False
 
 
-def _parent_death_signal() -> Callable[[], None] | None:
-    """A ``preexec_fn`` that makes the child get SIGTERM when the launcher dies (Linux)."""
+#: Run by a fresh interpreter between the fork and the real program: the death signal, then
+#: exec. (Not a ``preexec_fn``: Python code run in the forked copy of a process with threads
+#: -- the launcher's output readers -- can deadlock before the exec, and the launcher then
+#: waits in ``Popen`` for good; Python's documentation warns of exactly that.)
+_DEATH_SIGNAL_SHIM = (
+    'import ctypes, os, sys\n'
+    'ctypes.CDLL(None, use_errno=True).prctl(1, int(sys.argv[1]))  # PR_SET_PDEATHSIG\n'
+    'if os.getppid() != int(sys.argv[2]):\n'
+    '    sys.exit(0)  # the launcher died before the death signal was set\n'
+    'try:\n'
+    '    os.execvp(sys.argv[3], sys.argv[3:])\n'
+    'except OSError as exc:\n'
+    '    print(f"cannot start {sys.argv[3]}: {exc}", file=sys.stderr)\n'
+    '    sys.exit(127)\n')
+
+
+def _with_death_signal(argv: Sequence[str]) -> list[str]:
+    """``argv`` run so that it gets SIGTERM when the launcher dies (Linux; elsewhere as it
+    is): through :data:`_DEATH_SIGNAL_SHIM` in an isolated interpreter, which execs
+    the program in its place (same pid, same environment)."""
     if not sys.platform.startswith('linux'):
-        return None
-    try:
-        prctl = ctypes.CDLL(None, use_errno=True).prctl
-    except (OSError, AttributeError):
-        return None
-    pr_set_pdeathsig = 1
-    sigterm = int(signal.SIGTERM)
-
-    def preexec() -> None:
-        prctl(pr_set_pdeathsig, sigterm)
-
-    return preexec
+        return list(argv)
+    return [sys.executable, '-I', '-S', '-c', _DEATH_SIGNAL_SHIM, str(int(signal.SIGTERM)),
+            str(os.getpid()), *argv]
 
 
 class _Child:
@@ -484,7 +493,6 @@ class Launcher:
         self._failures: dict[str, int] = {}
         self._pending: dict[str, float] = {}  # name -> monotonic time of the restart
         self._starts: dict[str, int] = {}  # name -> how often it was started
-        self._preexec = _parent_death_signal()
         width = max([len(s.name) for s in self.table] + [len('launch')]) + 2
         self._prefix = {}
         for k, spec in enumerate([ProcessSpec('launch', ()), *self.table]):
@@ -517,11 +525,13 @@ class Launcher:
         env = {**self.env, **spec.env}
         restart = self._starts.get(spec.name, 0)
         argv = spec.restart_argv(restart)
+        if shutil.which(argv[0], path=env.get('PATH')) is None:
+            raise RuntimeError(f'cannot start {spec.name}: {argv[0]} not found or not '
+                               'executable')
         try:
-            proc = subprocess.Popen(list(argv), stdin=subprocess.DEVNULL,
+            proc = subprocess.Popen(_with_death_signal(argv), stdin=subprocess.DEVNULL,
                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                    env=env, start_new_session=True,
-                                    preexec_fn=self._preexec)
+                                    env=env, start_new_session=True)
         except OSError as exc:
             raise RuntimeError(f'cannot start {spec.name} ({spec.argv[0]}): {exc}') from exc
         assert proc.stdout is not None
