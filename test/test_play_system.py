@@ -292,16 +292,11 @@ class _FakeNode:
 
 def _wait(schedule: list[tuple[float, int]], names: list[tuple[float, str]],
           nodes: tuple[str, ...], timeout: float, settle: float) -> tuple[float, list[str]]:
-    from agvpm_bringup.tools.play import Player, PlayTopic
+    from agvpm_bringup.tools.rosutil import wait_for_subscriptions
     start = time.monotonic()
     pub = _FakePublisher(start, schedule)
-    player = object.__new__(Player)
-    player.node = _FakeNode(pub, names)
-    topic = object.__new__(PlayTopic)
-    topic.publisher, topic.target = pub, '/platform/command'
-    player.topics = {'/platform/command': topic}
-    player._clock_pub = None
-    absent = player.wait_for_subscribers(timeout, settle, nodes)
+    absent = wait_for_subscriptions(_FakeNode(pub, names), [(pub, '/platform/command')],
+                                    timeout, settle, nodes)
     return time.monotonic() - start, absent
 
 
@@ -313,7 +308,7 @@ def test_the_player_waits_until_the_subscriptions_settle() -> None:
     import xml.etree.ElementTree as ET
 
     from agvpm_bringup.tools.launch import fastdds_profile_file
-    from agvpm_bringup.tools.play import SETTLE
+    from agvpm_bringup.tools.rosutil import SETTLE
     ns = {'f': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
     period = ET.parse(fastdds_profile_file()).find('.//f:leaseAnnouncement', ns)
     assert period is not None

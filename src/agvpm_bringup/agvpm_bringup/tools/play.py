@@ -44,8 +44,8 @@ from rosgraph_msgs.msg import Clock
 
 from agvpm_bringup.tools.bagio import BagError, msgdef
 from agvpm_bringup.tools.bagio.reader import Bag
-from agvpm_bringup.tools.rosutil import (CONTROLLER_NODE, SETTLE, message_class,
-                                          wait_for_subscriptions)
+from agvpm_bringup.tools.rosutil import (add_wait_arguments, message_class,
+                                          wait_before_publishing)
 
 # The suite's input topics (suite.md: published by "user / player") and their types.
 DEFAULT_TOPICS = {
@@ -250,17 +250,14 @@ class Player:
         self._recorded0 = 0
         self._paused_ns = 0
 
-    def wait_for_subscribers(self, timeout: float, settle: float = SETTLE,
-                             nodes: tuple[str, ...] = ()) -> list[str]:
-        """Wait up to ``timeout`` s until every publisher (``/clock`` too) is matched with a
-        subscriber and with every subscription the ROS graph lists for its topic, each of
-        ``nodes`` (``/namespace/name``) subscribes one of the replayed topics, and all of
-        that stayed so for ``settle`` s (see ``rosutil.wait_for_subscriptions``). What is
-        still missing at the end is returned."""
+    def wait_for_subscribers(self, args: Any) -> None:
+        """Wait as ``args`` (``--wait-subscribers``, ``--settle``, ``--wait-nodes``) say for
+        the subscribers of every replayed topic and ``/clock`` (see
+        ``rosutil.wait_before_publishing``)."""
         pubs = [(t.publisher, t.target) for t in self.topics.values()]
         if self._clock_pub is not None:
             pubs.append((self._clock_pub, '/clock'))
-        return wait_for_subscriptions(self.node, pubs, timeout, settle, nodes)
+        wait_before_publishing(self.node, pubs, args, 'agvpm play', 'playing')
 
     def bag_time_ns(self, now_ns: int) -> int:
         """Bag time being replayed at monotonic time ``now_ns``."""
@@ -366,19 +363,7 @@ def main(argv: list[str] | None = None) -> int:
     stamps.add_argument('--restamp', action='store_true',
                         help='shift the header stamps to start at the current time (the '
                         'default without --clock)')
-    parser.add_argument('--wait-subscribers', type=float, default=10.0, metavar='S',
-                        help='wait up to S s (default 10; 0: not at all) for a subscriber on '
-                        'every topic (and /clock), every subscriber the ROS graph lists and '
-                        'the --wait-nodes, unchanged for --settle s, before starting; then '
-                        'it starts anyway, with a warning')
-    parser.add_argument('--settle', type=float, default=SETTLE, metavar='S',
-                        help=f'how long the matched subscribers must stay unchanged (default '
-                        f'{SETTLE:g} s, longer than the 1 s DDS announcement period of the '
-                        f"suite's profile; give 3.5 with Fast DDS's defaults)")
-    parser.add_argument('--wait-nodes', nargs='*', metavar='NODE',
-                        help=f'nodes that must subscribe a replayed topic before the replay '
-                        f'starts (default: {CONTROLLER_NODE} when /platform/command or '
-                        f'/platform/pose is replayed; no names: none)')
+    add_wait_arguments(parser, 10.0, 'the replay')
     args = parser.parse_args(argv)
     if args.rate <= 0 or args.start_offset < 0 or args.clock < 0 or args.wait_subscribers < 0 \
             or args.settle < 0:
@@ -405,17 +390,7 @@ def main(argv: list[str] | None = None) -> int:
         player = Player(node, bag, topics, rate=args.rate, start_offset=args.start_offset,
                         loop=args.loop, clock_hz=args.clock,
                         restamp=args.restamp or not (args.original_stamps or args.clock))
-        if args.wait_nodes is not None:
-            nodes = tuple('/' + n.lstrip('/') for n in args.wait_nodes)
-        else:
-            nodes = (CONTROLLER_NODE,) if any(t.target in DEFAULT_TOPICS for t in topics) \
-                else ()
-        if args.wait_subscribers > 0:
-            absent = player.wait_for_subscribers(args.wait_subscribers, args.settle, nodes)
-            if absent:
-                print(f'agvpm play: warning: no {", ".join(absent)} after '
-                      f'{args.wait_subscribers:g} s: playing anyway', file=sys.stderr,
-                      flush=True)
+        player.wait_for_subscribers(args)
         if player.keyboard.enabled:
             print(f'agvpm play: playing {bag.path} ({sum(t.count for t in topics)} messages, '
                   f'{(bag.end_ns - bag.start_ns) * 1e-9:.1f} s); space pauses and resumes',

@@ -18,9 +18,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from agvpm_bringup.tools.rosutil import (CONTROLLER_INPUTS, CONTROLLER_NODE, SETTLE,
-                                          dict_to_message, message_class,
-                                          wait_for_subscriptions)
+from agvpm_bringup.tools.rosutil import (add_wait_arguments, dict_to_message, message_class,
+                                          wait_before_publishing)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -30,18 +29,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('values', nargs='?', default='{}', help='field values as JSON')
     parser.add_argument('--rate', type=float, default=1.0, help='publish rate [Hz]')
     parser.add_argument('--count', type=int, default=0, help='stop after N messages (0: never)')
-    parser.add_argument('--wait-subscribers', type=float, default=5.0, metavar='S',
-                        help='wait up to S s (default 5) for a subscriber, every subscriber '
-                        'the ROS graph lists and the --wait-nodes, unchanged for --settle s, '
-                        'before the first message; then it publishes anyway, with a warning')
-    parser.add_argument('--settle', type=float, default=SETTLE, metavar='S',
-                        help=f'how long the matched subscribers must stay unchanged (default '
-                        f'{SETTLE:g} s, longer than the 1 s DDS announcement period of the '
-                        f"suite's profile)")
-    parser.add_argument('--wait-nodes', nargs='*', metavar='NODE',
-                        help=f'nodes that must subscribe the topic first (default: '
-                        f'{CONTROLLER_NODE} for {" and ".join(CONTROLLER_INPUTS)}; no names: '
-                        f'none)')
+    add_wait_arguments(parser, 5.0, 'the first message')
     parser.add_argument('--no-stamp', action='store_true', help='do not stamp header.stamp')
     args = parser.parse_args(argv)
     try:
@@ -65,17 +53,7 @@ def main(argv: list[str] | None = None) -> int:
                                 QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
     sent = 0
     try:
-        if args.wait_nodes is not None:
-            nodes = tuple('/' + n.lstrip('/') for n in args.wait_nodes)
-        else:
-            nodes = (CONTROLLER_NODE,) if args.topic in CONTROLLER_INPUTS else ()
-        if args.wait_subscribers > 0:
-            absent = wait_for_subscriptions(node, [(pub, args.topic)], args.wait_subscribers,
-                                            args.settle, nodes)
-            if absent:
-                print(f'agvpm pub: warning: no {", ".join(absent)} after '
-                      f'{args.wait_subscribers:g} s: publishing anyway', file=sys.stderr,
-                      flush=True)
+        wait_before_publishing(node, [(pub, args.topic)], args, 'agvpm pub', 'publishing')
         period = 1.0 / args.rate
         next_t = time.monotonic()
         while rclpy.ok() and (args.count == 0 or sent < args.count):

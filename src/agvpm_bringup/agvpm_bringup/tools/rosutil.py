@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib
 import math
 import re
+import sys
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -16,6 +17,42 @@ SETTLE = 1.5
 CONTROLLER_NODE = '/motion_base_controller'
 #: the controller's input topics
 CONTROLLER_INPUTS = ('/platform/command', '/platform/pose')
+
+
+def add_wait_arguments(parser: Any, wait: float, before: str) -> None:
+    """``--wait-subscribers``, ``--settle`` and ``--wait-nodes`` of a tool that publishes
+    into a running graph (see :func:`wait_before_publishing`); ``before``: what waits, e.g.
+    ``'the replay'``."""
+    parser.add_argument('--wait-subscribers', type=float, default=wait, metavar='S',
+                        help=f'wait up to S s (default {wait:g}; 0: not at all) for a '
+                        f'subscriber on every topic, every subscriber the ROS graph lists and '
+                        f'the --wait-nodes, unchanged for --settle s, before {before}; then '
+                        f'it goes ahead, with a warning')
+    parser.add_argument('--settle', type=float, default=SETTLE, metavar='S',
+                        help=f'how long the matched subscribers must stay unchanged (default '
+                        f'{SETTLE:g} s, longer than the 1 s DDS announcement period of the '
+                        f"suite's profile; give 3.5 with Fast DDS's defaults)")
+    parser.add_argument('--wait-nodes', nargs='*', metavar='NODE',
+                        help=f'nodes that must subscribe one of the topics before {before} '
+                        f'(default: {CONTROLLER_NODE} for {" and ".join(CONTROLLER_INPUTS)}; '
+                        f'no names: none)')
+
+
+def wait_before_publishing(node: Any, pubs: Sequence[tuple[Any, str]], args: Any,
+                           prog: str, going: str) -> None:
+    """The wait of :func:`add_wait_arguments`' options; a warning on stderr naming what did
+    not come (``'<prog>: warning: no ... after S s: <going> anyway'``)."""
+    if args.wait_subscribers <= 0:
+        return
+    if args.wait_nodes is not None:
+        nodes: tuple[str, ...] = tuple('/' + n.lstrip('/') for n in args.wait_nodes)
+    else:
+        topics = {topic for _, topic in pubs}
+        nodes = (CONTROLLER_NODE,) if topics & set(CONTROLLER_INPUTS) else ()
+    absent = wait_for_subscriptions(node, pubs, args.wait_subscribers, args.settle, nodes)
+    if absent:
+        print(f'{prog}: warning: no {", ".join(absent)} after {args.wait_subscribers:g} s: '
+              f'{going} anyway', file=sys.stderr, flush=True)
 
 
 def wait_for_subscriptions(node: Any, pubs: Sequence[tuple[Any, str]], timeout: float,
