@@ -84,7 +84,39 @@ def test_pub_waits_for_the_controller_of_a_command(procs: Procs) -> None:
                            stderr=subprocess.PIPE)
         _, err = pub.communicate(timeout=60)
         assert pub.returncode == 0, err
-        warning = 'warning: no node /motion_base_controller after 3 s: publishing anyway'
+        warning = ('warning: after 3 s, no /motion_base_controller subscribed: publishing '
+                   'anyway')
         assert (warning in err) == warned, err
         assert time.monotonic() - t0 >= 3.0 or not warned
         assert len(receiver_output(got)) == 1
+
+
+def test_pub_of_the_wrong_type_says_what_the_topic_carries(procs: Procs) -> None:
+    """A subscriber of another type is never matched: the warning names the type the graph
+    has for the topic instead of claiming there is no subscriber at all."""
+    from test_bag_support import start_receiver
+    start_receiver(procs, '/agvpm_test/typed', 'agvpm_msgs/msg/PlatformCommand', 1,
+                   timeout=20.0)
+    pub = procs.python('agvpm_bringup.tools.pub', '/agvpm_test/typed',
+                       'geometry_msgs/msg/PoseStamped', '{}', '--count', '1',
+                       '--wait-subscribers', '3', stdout=subprocess.PIPE,
+                       stderr=subprocess.PIPE)
+    _, err = pub.communicate(timeout=60)
+    assert pub.returncode == 0, err
+    assert ('/agvpm_test/typed has type agvpm_msgs/msg/PlatformCommand on the graph, not '
+            'geometry_msgs/msg/PoseStamped') in err, err
+
+
+def test_echo_prints_numeric_sequences_and_resolves_relative_names(procs: Procs) -> None:
+    """JointState's position is an array.array in rclpy: --json used to fail on it; a topic
+    given without its leading slash is the root namespace's, as ros2 topic resolves it."""
+    echo = procs.python('agvpm_bringup.tools.echo', 'agvpm_test/joints', '--type',
+                        'sensor_msgs/msg/JointState', '--count', '1', '--json', '--timeout',
+                        '20', stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    procs.python('agvpm_bringup.tools.pub', '/agvpm_test/joints', 'sensor_msgs/msg/JointState',
+                 json.dumps({'name': ['steer', 'drive'], 'position': [0.5, 1.5]}),
+                 '--rate', '20', '--count', '100')
+    out, err = echo.communicate(timeout=30)
+    assert echo.returncode == 0, err
+    got = json.loads(out.splitlines()[0])
+    assert got['position'] == [0.5, 1.5] and got['name'] == ['steer', 'drive'], got

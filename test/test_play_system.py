@@ -326,9 +326,10 @@ def test_the_player_waits_until_the_subscriptions_settle() -> None:
     # never there: the timeout, and what is missing
     took, absent = _wait([(0.0, 1)], [(0.0, 'platform_observer')],
                          ('/motion_base_controller',), 0.6, 0.2)
-    assert absent == ['node /motion_base_controller'] and 0.6 <= took < 1.0, (took, absent)
+    assert absent == ['no /motion_base_controller subscribed'] and 0.6 <= took < 1.0, \
+        (took, absent)
     took, absent = _wait([], [], (), 0.4, 0.2)
-    assert absent == ['a subscriber of /platform/command'], absent
+    assert absent == ['no subscriber of /platform/command'], absent
 
 
 def test_the_player_waits_for_the_controller_by_default(procs: Procs,
@@ -348,5 +349,5 @@ def test_the_player_waits_for_the_controller_by_default(procs: Procs,
     _, err = player.communicate(timeout=60)
     assert player.returncode == 0, err
     assert time.monotonic() - t0 >= 3.0
-    assert 'warning: no node /motion_base_controller after 3 s: playing anyway' in err, err
+    assert 'warning: after 3 s, no /motion_base_controller subscribed: playing anyway' in err, err
     assert len(receiver_output(got)) == n

@@ -7,6 +7,7 @@ Usage: ``agvpm echo /agv1/torque [--type agvpm_msgs/msg/AgvTorque] [--count N] [
 from __future__ import annotations
 
 import argparse
+import difflib
 import json
 import sys
 import time
@@ -43,12 +44,24 @@ def _yaml_lines(data: object, indent: int = 0) -> list[str]:
 def resolve_type(node: Node, topic: str, timeout: float) -> str:
     """Wait up to ``timeout`` s for ``topic`` to be advertised; return its type name."""
     deadline = time.monotonic() + timeout
+    names: list[str] = []
     while time.monotonic() < deadline:
-        for name, types in node.get_topic_names_and_types():
+        listed = node.get_topic_names_and_types()
+        for name, types in listed:
             if name == topic and types:
                 return str(types[0])
+        names = [name for name, _ in listed]
         rclpy.spin_once(node, timeout_sec=0.1)
-    raise TimeoutError(f'topic {topic} did not appear within {timeout:.1f} s; give --type')
+    close = difflib.get_close_matches(topic, names, n=3, cutoff=0.6)
+    hint = f'; did you mean {" or ".join(close)}?' if close else \
+        ' (give --type to wait for it longer)'
+    raise TimeoutError(f'topic {topic} is not on the graph after {timeout:.1f} s{hint}')
+
+
+def absolute(topic: str) -> str:
+    """A topic name as ``ros2 topic`` resolves it for a node in the root namespace:
+    ``agv1/torque`` is ``/agv1/torque``."""
+    return topic if topic.startswith('/') else '/' + topic
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -63,6 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.count < 0 or not args.timeout >= 0:
         parser.error('--count and --timeout must be >= 0')
+    args.topic = absolute(args.topic)
 
     rclpy.init()
     node = Node('agvpm_echo')

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import array
 import importlib
 import math
 import re
@@ -41,7 +42,8 @@ def add_wait_arguments(parser: Any, wait: float, before: str) -> None:
 def wait_before_publishing(node: Any, pubs: Sequence[tuple[Any, str]], args: Any,
                            prog: str, going: str) -> None:
     """The wait of :func:`add_wait_arguments`' options; a warning on stderr naming what did
-    not come (``'<prog>: warning: no ... after S s: <going> anyway'``)."""
+    not come (``'<prog>: warning: after S s, no ...: <going> anyway'``), and a subscriber
+    of another type on the topic."""
     if args.wait_subscribers <= 0:
         return
     if args.wait_nodes is not None:
@@ -51,8 +53,24 @@ def wait_before_publishing(node: Any, pubs: Sequence[tuple[Any, str]], args: Any
         nodes = (CONTROLLER_NODE,) if topics & set(CONTROLLER_INPUTS) else ()
     absent = wait_for_subscriptions(node, pubs, args.wait_subscribers, args.settle, nodes)
     if absent:
-        print(f'{prog}: warning: no {", ".join(absent)} after {args.wait_subscribers:g} s: '
+        # a subscriber of another type is not matched: say so, it is the likely mistake
+        listed = dict(node.get_topic_names_and_types())
+        for pub, topic in pubs:
+            mine = _type_name(getattr(pub, 'msg_type', None))
+            theirs = [str(t) for t in listed.get(topic, []) if str(t) != mine]
+            if mine and theirs:
+                absent.append(f'{topic} has type {", ".join(theirs)} on the graph, not {mine}')
+        print(f'{prog}: warning: after {args.wait_subscribers:g} s, {"; ".join(absent)}: '
               f'{going} anyway', file=sys.stderr, flush=True)
+
+
+def _type_name(cls: Any) -> str | None:
+    """``pkg/msg/Name`` of a generated message class (None for anything else)."""
+    module = getattr(cls, '__module__', '')
+    parts = module.split('.')
+    if cls is None or len(parts) < 2 or parts[1] not in ('msg', 'srv', 'action'):
+        return None
+    return f'{parts[0]}/{parts[1]}/{cls.__name__}'
 
 
 def wait_for_subscriptions(node: Any, pubs: Sequence[tuple[Any, str]], timeout: float,
@@ -77,14 +95,14 @@ def wait_for_subscriptions(node: Any, pubs: Sequence[tuple[Any, str]], timeout: 
             matched = pub.get_subscription_count()
             seen.append(matched)
             if matched == 0:
-                out.append(f'a subscriber of {topic}')
+                out.append(f'no subscriber of {topic}')
             elif node.count_subscribers(topic) > matched:
-                out.append(f'every subscriber of {topic}')
+                out.append(f'not every subscriber of {topic} matched')
         if nodes:
             subscribed = {f'{i.node_namespace.rstrip("/")}/{i.node_name}'
                           for topic in topics
                           for i in node.get_subscriptions_info_by_topic(topic)}
-            out += [f'node {n}' for n in nodes if n not in subscribed]
+            out += [f'no {n} subscribed' for n in nodes if n not in subscribed]
         return out, tuple(seen)
 
     since: float | None = None
@@ -135,8 +153,9 @@ def message_to_dict(msg: Any) -> Any:
             else:
                 out[name] = message_to_dict(value)
         return out
-    if isinstance(msg, (list, tuple)) or type(msg).__name__ == 'ndarray':
-        return [message_to_dict(v) for v in msg]
+    if isinstance(msg, (list, tuple, array.array)) or type(msg).__name__ == 'ndarray':
+        # (rosidl gives numeric sequences as array.array, fixed arrays as numpy arrays)
+        return [message_to_dict(v.item() if hasattr(v, 'item') else v) for v in msg]
     if isinstance(msg, (bytes, bytearray)):
         return list(msg)
     return msg
