@@ -168,6 +168,18 @@ def test_rate_of_a_burst_is_the_rate_of_its_stamps() -> None:
     assert plain.rate(5.3) == pytest.approx(10.0)
 
 
+def test_rate_at_rest_is_the_rate_of_the_arrivals() -> None:
+    """The setpoints of a base at rest come at 10 Hz with stamps 1 us apart (the held
+    time): the arrivals give the rate, not the stamps (which gave 104857.6 Hz)."""
+    from agvpm_bringup.tools.monitor import TopicStats
+    stats = TopicStats()
+    for k in range(20):    # two seconds at 10 Hz, stamps 1 us apart
+        msg = types.SimpleNamespace(header=types.SimpleNamespace(
+            stamp=types.SimpleNamespace(sec=100, nanosec=1000 * k)))
+        stats.add(msg, 5.0 + k * 0.1)
+    assert stats.rate(5.0 + 19 * 0.1) == pytest.approx(10.0, rel=1e-6)
+
+
 @pytest.mark.system
 def test_plain_prints_a_snapshot_per_refresh(procs: Procs) -> None:
     import signal

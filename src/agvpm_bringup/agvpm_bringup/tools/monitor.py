@@ -67,18 +67,22 @@ class TopicStats:
 
     def rate(self, now: float) -> float | None:
         """Messages per second over those that arrived in the last ``RATE_WINDOW`` s [Hz];
-        None with fewer than two. Measured over their header stamps when they all have
-        increasing ones: the messages queued until a subscription is matched arrive in one
-        burst (arrival times made a 50 Hz topic look like 30 kHz then)."""
+        None with fewer than two. Measured over their arrival times, or over their header
+        stamps when they all have increasing ones spanning at least half the arrivals' time:
+        the messages queued until a subscription is matched arrive in one burst (arrival
+        times made a 50 Hz topic look like 30 kHz then), while the setpoints of a base at
+        rest arrive at 10 Hz with stamps 1 us apart (the held time; stamps made that
+        100 kHz)."""
         recent = [k for k, t in enumerate(self.arrivals) if t >= now - RATE_WINDOW]
         if len(recent) < 2:
             return None
+        t0, t1 = self.arrivals[recent[0]], self.arrivals[recent[-1]]
         stamps = [self.stamps[k] for k in recent]
         first, last = stamps[0], stamps[-1]
-        if first is not None and last is not None and None not in stamps and last > first \
+        if first is not None and last is not None and None not in stamps and \
+                last - first >= 0.5 * (t1 - t0) and last > first \
                 and all(b >= a for a, b in itertools.pairwise(stamps)):
             return (len(recent) - 1) / (last - first)
-        t0, t1 = self.arrivals[recent[0]], self.arrivals[recent[-1]]
         return (len(recent) - 1) / (t1 - t0) if t1 > t0 else None
 
     def age(self, now: float) -> float | None:
