@@ -275,11 +275,15 @@ class _FakePublisher:
 
 
 class _FakeNode:
-    def __init__(self, pub: _FakePublisher, names: list[tuple[float, str]]) -> None:
-        self.pub, self.names = pub, names
+    def __init__(self, pub: _FakePublisher, names: list[tuple[float, str]],
+                 graph: tuple[str, ...] = ()) -> None:
+        self.pub, self.names, self.graph = pub, names, graph
 
     def count_subscribers(self, topic: str) -> int:
         return self.pub.get_subscription_count()
+
+    def get_node_names_and_namespaces(self) -> list[tuple[str, str]]:
+        return [(n, '/') for n in self.graph]
 
     def get_subscriptions_info_by_topic(self, topic: str) -> list[object]:
         now = time.monotonic() - self.pub.start
@@ -291,12 +295,16 @@ class _FakeNode:
 
 
 def _wait(schedule: list[tuple[float, int]], names: list[tuple[float, str]],
-          nodes: tuple[str, ...], timeout: float, settle: float) -> tuple[float, list[str]]:
+          nodes: tuple[str, ...], timeout: float, settle: float,
+          graph: tuple[str, ...] = ()) -> tuple[float, list[str]]:
+    """``schedule``: (time, matched subscriptions); ``names``: (time, node subscribed);
+    ``graph``: the nodes on the graph (a recorder among them: waited for)."""
     from agvpm_bringup.tools.rosutil import wait_for_subscriptions
     start = time.monotonic()
     pub = _FakePublisher(start, schedule)
-    absent = wait_for_subscriptions(_FakeNode(pub, names), [(pub, '/platform/command')],
-                                    timeout, settle, nodes)
+    absent = wait_for_subscriptions(_FakeNode(pub, names, graph),
+                                    [(pub, '/platform/command')], timeout, settle, nodes,
+                                    recorders=bool(graph))
     return time.monotonic() - start, absent
 
 
@@ -330,6 +338,11 @@ def test_the_player_waits_until_the_subscriptions_settle() -> None:
         (took, absent)
     took, absent = _wait([], [], (), 0.4, 0.2)
     assert absent == ['no subscriber of /platform/command'], absent
+    # a recorder on the graph subscribes only after it saw the publisher: waited for too
+    took, absent = _wait([(0.0, 1), (0.8, 2)],
+                         [(0.0, 'platform_observer'), (0.8, 'agvpm_recorder')], (), 5.0, 0.2,
+                         graph=('platform_observer', 'agvpm_recorder'))
+    assert absent == [] and 1.0 <= took < 1.5, took
 
 
 def test_the_player_waits_for_the_controller_by_default(procs: Procs,

@@ -3,7 +3,7 @@
 Usage: ``agvpm record [-o DIR] [--all | TOPIC ...] [--split-size MB] [--split-duration S]
 [--queue-depth N]``. Without topics it records every topic of the suite contract that appears
 in the graph; with ``--all`` every (non-hidden) topic. Types and offered QoS come from the
-graph, which is polled every 0.5 s for topics that appear later. The bag is
+graph, which is polled every 0.2 s for topics that appear later. The bag is
 ``DIR/<name of DIR>_<i>.mcap`` plus ``DIR/metadata.yaml`` (default ``DIR``:
 ``runs/<UTC time>/bag``); see :mod:`agvpm_bringup.tools.bagio` for the format.
 
@@ -54,7 +54,7 @@ from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 from agvpm_bringup.tools.bagio import BagError, msgdef, qos as bagqos
 from agvpm_bringup.tools.bagio.metadata import TopicMeta
 from agvpm_bringup.tools.bagio.writer import BagWriter
-from agvpm_bringup.tools.rosutil import message_class
+from agvpm_bringup.tools.rosutil import RECORDER_NODE, message_class
 
 # Every topic of the suite contract (suite.md), recorded by default when it appears.
 SUITE_TOPICS = (
@@ -63,7 +63,7 @@ SUITE_TOPICS = (
     *(f'/agv{i}/{name}' for i in (1, 2, 3)
       for name in ('setpoint', 'torque', 'leg_load', 'odom', 'joint_states')),
 )
-DISCOVERY_PERIOD = 0.5  # s
+DISCOVERY_PERIOD = 0.2  # s
 WAIT_TIMEOUT_NS = 100_000_000  # longest wait for messages before chunk and signal checks
 # Reader-side history per topic [messages]: 5 s of a 1 kHz topic. What arrives while the
 # recorder's Python thread does not run (its DDS threads receive and acknowledge it) waits
@@ -394,7 +394,7 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    node = Node('agvpm_recorder')
+    node = Node(RECORDER_NODE)
     recorder = Recorder(node, writer, topics, args.queue_depth)
     recorder.stall_watch = StallWatch()
     print(f'agvpm record: writing {output}', file=sys.stderr, flush=True)

@@ -18,6 +18,8 @@ SETTLE = 1.5
 CONTROLLER_NODE = '/motion_base_controller'
 #: the controller's input topics
 CONTROLLER_INPUTS = ('/platform/command', '/platform/pose')
+#: the node name of ``agvpm record``, waited for by tools that publish into the graph
+RECORDER_NODE = 'agvpm_recorder'
 
 
 def add_wait_arguments(parser: Any, wait: float, before: str) -> None:
@@ -35,8 +37,8 @@ def add_wait_arguments(parser: Any, wait: float, before: str) -> None:
                         f"suite's profile; give 3.5 with Fast DDS's defaults)")
     parser.add_argument('--wait-nodes', nargs='*', metavar='NODE',
                         help=f'nodes that must subscribe one of the topics before {before} '
-                        f'(default: {CONTROLLER_NODE} for {" and ".join(CONTROLLER_INPUTS)}; '
-                        f'no names: none)')
+                        f'(default: {CONTROLLER_NODE} for {" and ".join(CONTROLLER_INPUTS)}, '
+                        f'and every {RECORDER_NODE} on the graph; no names: none)')
 
 
 def wait_before_publishing(node: Any, pubs: Sequence[tuple[Any, str]], args: Any,
@@ -51,7 +53,8 @@ def wait_before_publishing(node: Any, pubs: Sequence[tuple[Any, str]], args: Any
     else:
         topics = {topic for _, topic in pubs}
         nodes = (CONTROLLER_NODE,) if topics & set(CONTROLLER_INPUTS) else ()
-    absent = wait_for_subscriptions(node, pubs, args.wait_subscribers, args.settle, nodes)
+    absent = wait_for_subscriptions(node, pubs, args.wait_subscribers, args.settle, nodes,
+                                    recorders=args.wait_nodes is None)
     if absent:
         # a subscriber of another type is not matched: say so, it is the likely mistake
         listed = dict(node.get_topic_names_and_types())
@@ -74,7 +77,8 @@ def _type_name(cls: Any) -> str | None:
 
 
 def wait_for_subscriptions(node: Any, pubs: Sequence[tuple[Any, str]], timeout: float,
-                           settle: float = SETTLE, nodes: Sequence[str] = ()) -> list[str]:
+                           settle: float = SETTLE, nodes: Sequence[str] = (),
+                           recorders: bool = False) -> list[str]:
     """Wait up to ``timeout`` s until every publisher of ``pubs`` (``(publisher, topic)``)
     is matched with a subscriber and with every subscription the ROS graph lists for its
     topic, each of ``nodes`` (``/namespace/name``) subscribes one of the topics, and all of
@@ -85,6 +89,9 @@ def wait_for_subscriptions(node: Any, pubs: Sequence[tuple[Any, str]], timeout: 
     defaults): the observer's subscription may be matched a second before the
     controller's, whose first commands would then be lost. A ``settle`` longer than that
     period lets the graph complete; ``nodes`` makes sure of the one that matters.
+    ``recorders``: also every ``agvpm record`` on the graph (node ``agvpm_recorder``); it
+    subscribes a topic only once it has seen a publisher of it, to match its QoS, so the
+    graph cannot list its subscription beforehand.
     """
     deadline = time.monotonic() + timeout
     topics = sorted({topic for _, topic in pubs})
@@ -98,11 +105,16 @@ def wait_for_subscriptions(node: Any, pubs: Sequence[tuple[Any, str]], timeout: 
                 out.append(f'no subscriber of {topic}')
             elif node.count_subscribers(topic) > matched:
                 out.append(f'not every subscriber of {topic} matched')
-        if nodes:
+        wanted = list(nodes)
+        if recorders:
+            wanted += [f'{ns.rstrip("/")}/{name}'
+                       for name, ns in node.get_node_names_and_namespaces()
+                       if name == RECORDER_NODE]
+        if wanted:
             subscribed = {f'{i.node_namespace.rstrip("/")}/{i.node_name}'
                           for topic in topics
                           for i in node.get_subscriptions_info_by_topic(topic)}
-            out += [f'no {n} subscribed' for n in nodes if n not in subscribed]
+            out += [f'no {n} subscribed' for n in wanted if n not in subscribed]
         return out, tuple(seen)
 
     since: float | None = None
