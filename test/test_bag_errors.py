@@ -9,6 +9,8 @@ import pytest
 from mcap.reader import make_reader
 from test_bag_support import platform_command, run_tool, typestore, write_rosbags_bag
 
+from agvpm_testing import ROOT
+
 pytestmark = pytest.mark.system
 
 T0 = 1_700_000_000_000_000_000
@@ -160,3 +162,13 @@ def test_good_bag_plays_and_reports(tmp_path: pathlib.Path) -> None:
     assert 'published 20 messages on 1 topics' in res.stderr
     info = run_tool('agvpm_bringup.tools.bag', 'info', str(bag))
     assert info.returncode == 0 and 'Count: 20' in info.stdout
+
+
+@pytest.mark.parametrize('rate', ['nan', 'inf', '0', '-1'])
+def test_player_refuses_a_rate_that_is_not_a_positive_number(rate: str) -> None:
+    """--rate nan ended in a ValueError traceback after the wait; --rate inf published the
+    whole bag at once (the controller then refused a third of it as repeated stamps)."""
+    res = run_tool('agvpm_bringup.tools.play', str(ROOT / 'bags' / 'paper_maneuver_1'),
+                   '--rate', rate, '--wait-subscribers', '0')
+    assert res.returncode == 2, res.stderr
+    assert '--rate must be finite and > 0' in res.stderr and 'Traceback' not in res.stderr

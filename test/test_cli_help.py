@@ -8,6 +8,8 @@ import sys
 
 import pytest
 
+from agvpm_testing import ROOT
+
 MODULES = {'maneuver': 'agvpm_bringup.nodes.maneuver',
            'agv_driver': 'agvpm_agv.nodes.agv_driver',
            'controller': 'agvpm_bringup.nodes.controller',
@@ -36,3 +38,16 @@ def test_smoke_help() -> None:
     res = subprocess.run([sys.executable, '-m', 'agvpm_bringup.tools.smoke', '--help'],
                          capture_output=True, text=True, timeout=60)
     assert res.returncode == 0 and res.stdout.startswith('usage: agvpm smoke'), res.stderr
+
+
+def test_closed_stdout_and_agvpm_run_misuse_end_quietly() -> None:
+    """``agvpm bag info B | head -1`` ended in a BrokenPipeError traceback; ``agvpm run``
+    without a package said "$1: unbound variable"."""
+    res = subprocess.run(f'{ROOT}/agvpm bag info {ROOT}/bags/paper_maneuver_1 | head -1',
+                         shell=True, capture_output=True, text=True, timeout=120)
+    assert res.stdout.startswith('Bag:') and 'Traceback' not in res.stderr, res.stderr
+    for args in ([], ['agvpm_bringup', 'no_such_tool']):
+        res = subprocess.run([str(ROOT / 'agvpm'), 'run', *args], capture_output=True,
+                             text=True, timeout=60)
+        assert res.returncode == 2 and 'unbound' not in res.stderr, res.stderr
+        assert res.stderr.startswith(('usage: agvpm run', 'agvpm run: no console script'))

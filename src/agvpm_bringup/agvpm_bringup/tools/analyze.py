@@ -43,6 +43,7 @@ from typing import Any
 
 import numpy as np
 
+from agvpm_bringup.tools.cli import closed_stdout_is_fine
 from agvpm_bringup.config import SuiteConfig, default_params_file
 from agvpm_bringup.offline import analysis as an
 from agvpm_bringup.offline.bagfast import read_topic
@@ -312,6 +313,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+@closed_stdout_is_fine
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.initial_heading_deg is not None and not math.isfinite(args.initial_heading_deg):

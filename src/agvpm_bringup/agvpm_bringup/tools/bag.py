@@ -13,6 +13,7 @@ import argparse
 import datetime
 import sys
 
+from agvpm_bringup.tools.cli import closed_stdout_is_fine
 from agvpm_bringup.tools.bagio import BagError
 from agvpm_bringup.tools.bagio.reader import Bag
 from agvpm_bringup.tools.bagio.recover import recover
@@ -99,6 +100,7 @@ def cmd_recover(path: str) -> int:
     return 0
 
 
+@closed_stdout_is_fine
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='agvpm bag', description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest='command', required=True)

@@ -17,6 +17,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
 
+from agvpm_bringup.tools.cli import closed_stdout_is_fine
 from agvpm_bringup.tools.rosutil import message_class, message_to_dict
 
 
@@ -64,6 +65,7 @@ def absolute(topic: str) -> str:
     return topic if topic.startswith('/') else '/' + topic
 
 
+@closed_stdout_is_fine
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='agvpm echo', description=__doc__.splitlines()[0])
     parser.add_argument('topic')

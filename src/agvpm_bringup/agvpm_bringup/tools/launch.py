@@ -577,8 +577,9 @@ class Launcher:
                 why = 'on request' if self._hurry.is_set() else f'after {timeout:g} s'
                 since = ('/'.join(sorted({c.spec.stop_signal for c in alive}))
                          if stage is None else signal.Signals(stage).name)
+                again = ' again' if since == nxt else ''  # (a second one hurries a stop)
                 self.log(f'{", ".join(c.spec.name for c in alive)} still running {why} '
-                         f'since {since}: sending {nxt}')
+                         f'since {since}: sending {nxt}{again}')
         for c in alive:
             self.log(f'{c.spec.name} (pid {c.proc.pid}) did not stop, even on SIGKILL')
 

@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import math
 import os
 import select
 import struct
@@ -365,10 +366,11 @@ def main(argv: list[str] | None = None) -> int:
                         'default without --clock)')
     add_wait_arguments(parser, 10.0, 'the replay')
     args = parser.parse_args(argv)
-    if args.rate <= 0 or args.start_offset < 0 or args.clock < 0 or args.wait_subscribers < 0 \
-            or args.settle < 0:
-        parser.error('--rate must be > 0; --start-offset, --clock, --wait-subscribers, '
-                     '--settle >= 0')
+    numbers = (args.rate, args.start_offset, args.clock, args.wait_subscribers, args.settle)
+    if not all(math.isfinite(v) for v in numbers) or args.rate <= 0 or args.start_offset < 0 \
+            or args.clock < 0 or args.wait_subscribers < 0 or args.settle < 0:
+        parser.error('--rate must be finite and > 0; --start-offset, --clock, '
+                     '--wait-subscribers, --settle finite and >= 0')
     try:
         remaps = parse_remaps(args.remap)
         bag = Bag(args.bag)
