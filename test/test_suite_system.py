@@ -96,6 +96,9 @@ def test_maneuver_through_the_running_suite(suite, procs: Procs) -> None:  # typ
     assert probe.wait_matched(outputs, 60.0), (
         [t for t in outputs if probe.subscriptions[t].get_publisher_count() == 0],
         procs.log(launch))
+    # before the first command the status says so, at least once a second
+    assert probe.wait_for(lambda: any(m.reason == 'waiting for the first command'  # type: ignore[attr-defined]
+                                      for m in probe.get('/platform/status')), 5.0)
     maneuver = procs.python('agvpm_bringup.nodes.maneuver', '--ros-args', '--params-file',
                             str(PARAMS), '-p', 'maneuver:=paper1',
                             '-p', 'rate_hz:=100.0', '-p', 'wait_for_subscribers:=30.0',

@@ -5,7 +5,8 @@ Subscribes ``/platform/command`` (``agvpm_msgs/PlatformCommand``) and ``/platfor
 estimated, see :mod:`agvpm_bringup.pose_filter`). For every executed command it publishes,
 per AGV i, ``/agv<i>/setpoint``, ``/agv<i>/torque`` and ``/agv<i>/leg_load`` with
 ``header.stamp`` equal to the command's stamp; ``/platform/status`` at once on every
-refusal and every change of state or code, otherwise at most ``status_rate_hz``;
+refusal and every change of state or code, otherwise at most ``status_rate_hz`` and at
+least every ``STATUS_HEARTBEAT`` s (from the start: ``waiting for the first command``);
 ``/diagnostics`` at 1 Hz and ``/platform/markers`` at ``markers_rate_hz``.
 
 A command that cannot be executed safely is refused with a reason on ``/platform/status``
@@ -75,6 +76,8 @@ _ODOMETRY = odometry_unpacker()
 #: process that was not running; the driver links are judged again LATE_TICKS ticks later
 LATE_FRACTION = 0.5
 LATE_TICKS = 3
+#: s: /platform/status is published at least this often, also before the first command
+STATUS_HEARTBEAT = 1.0
 
 
 class Controller(Node):
@@ -228,6 +231,8 @@ class Controller(Node):
         last = self.status_published
         if last is not None and last[4] != self.sup.received and self._status_due():
             self._publish_status()  # the counters of the commands since the last one
+        elif last is None or now - last[0] >= STATUS_HEARTBEAT:
+            self._publish_status()  # at least every STATUS_HEARTBEAT s, from the start
         if self.diagnostics_code != self.sup.code and now - self.last_diagnostics >= 0.1:
             self.on_diagnostics()
 
@@ -361,7 +366,9 @@ class Controller(Node):
             link = DiagnosticStatus(name=f'agvpm: agv{k + 1} link', hardware_id=f'agv{k + 1}')
             age = now - self.driver_seen[k]
             if age > self.driver_timeout and (self.driver_fault_reported[k] or not defer):
-                link.level = DiagnosticStatus.ERROR
+                # never heard (a simulated AGV reports no odometry before its first
+                # setpoint homes it): a warning; heard, then silent: an error
+                link.level = DiagnosticStatus.WARN if math.isinf(age) else DiagnosticStatus.ERROR
                 link.message = ('no odometry from the driver yet' if math.isinf(age)
                                 else f'driver silent for {age:.2f} s')
                 if not self.driver_fault_reported[k] and not math.isinf(age):
