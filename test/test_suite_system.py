@@ -228,6 +228,24 @@ if __name__ == '__main__':
     sys.exit(subprocess.call([sys.executable, '-m', 'pytest', '-s', __file__]))
 
 
+def test_a_second_controller_on_the_domain_says_so(procs: Procs) -> None:
+    """Two suites on one ROS domain drive the same AGVs twice: a controller that finds
+    another of its name on the graph logs an error (it does not refuse: a controller killed
+    a moment ago stays on the graph for its 20 s DDS lease, and its restart must run)."""
+    from agvpm_bringup.config import default_params_file
+    args = ('agvpm_bringup.nodes.controller', '--ros-args', '--params-file',
+            str(default_params_file()))
+    first = procs.python(*args)
+    second = procs.python(*args)
+    deadline = time.monotonic() + 60.0
+    wanted = 'other /motion_base_controller on ROS domain'
+    while time.monotonic() < deadline and not all(
+            wanted in procs.log(p) for p in (first, second)):
+        time.sleep(0.2)
+    for p in (first, second):
+        assert wanted in procs.log(p) and p.poll() is None, procs.log(p)
+
+
 def test_controller_without_numba_says_so_and_runs_on_floats(procs: Procs) -> None:
     from agvpm_bringup.config import default_params_file
     env = dict(os.environ, AGVPM_JIT='0')   # as if numba were missing

@@ -36,7 +36,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-from agvpm_agv.nodes.common import declare_dataclass, run_node
+from agvpm_agv.nodes.common import declare_dataclass, run_node, warn_if_not_alone
 from agvpm_agv.params import AgvLimits, AgvParams
 from agvpm_agv.nodes.wire import JointStatePacker, Unpacker, odometry_packer
 from agvpm_agv.sim import AgvHardware, SimulatedAgv
@@ -134,6 +134,7 @@ class AgvDriver(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_timer(1.0 / self.rate, self.on_control)
         self.create_timer(1.0, self.on_diagnostics)
+        warn_if_not_alone(self)
         self.get_logger().info(
             f'{self.prefix}: hardware {self.hardware_name}, waiting for setpoints')
 

@@ -121,6 +121,8 @@ def make_executor(kind: str | None = None) -> Executor:
 
 #: seconds the node's destruction at shutdown may take before the process ends regardless
 CLEANUP_TIMEOUT = 5.0
+#: s after start-up when a node checks that no other node of its name is on the graph
+DUPLICATE_CHECK_AFTER = 3.0
 
 
 #: where run_node is: 'start' (building the node), 'spin', 'stop' (destroying it)
@@ -160,6 +162,26 @@ def help_requested(args: list[str] | None, prog: str, doc: str | None) -> bool:
     print('\nParameters, topics, frames and units: README.md (Parameters); the suite\'s '
           'parameter file: share/agvpm_bringup/config/agvpm.yaml.')
     return True
+
+
+def warn_if_not_alone(node: Node, after: float = DUPLICATE_CHECK_AFTER) -> None:
+    """``after`` s from now (discovery has settled by then), log an error if the graph holds
+    another node of this node's name and namespace: two controllers (or two drivers of one
+    AGV) on one ROS domain would drive the same AGVs. Only logged, never refused: a process
+    killed a moment ago stays on the graph until its DDS lease (20 s) runs out, and its
+    restart must run."""
+    def check() -> None:
+        timer.cancel()
+        me = (node.get_name(), node.get_namespace())
+        same = sum(1 for entry in node.get_node_names_and_namespaces() if entry == me)
+        if same > 1:
+            full = f'{me[1].rstrip("/")}/{me[0]}'
+            domain = os.environ.get('ROS_DOMAIN_ID', '0')
+            node.get_logger().error(
+                f'{same - 1} other {full} on ROS domain {domain} (or one that ended less than '
+                f'20 s ago): two would drive the same AGVs; stop the other suite or give '
+                f'each its own ROS_DOMAIN_ID')
+    timer = node.create_timer(after, check)
 
 
 def run_node(factory: Callable[[], Node], name: str, args: list[str] | None = None,

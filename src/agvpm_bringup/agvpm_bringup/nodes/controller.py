@@ -57,7 +57,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from agvpm_agv.nodes.common import run_node
+from agvpm_agv.nodes.common import run_node, warn_if_not_alone
 from agvpm_agv.nodes.wire import odometry_unpacker, read_joint_state
 from agvpm_bringup import conversions as conv
 from agvpm_bringup.config import SuiteConfig
@@ -164,6 +164,7 @@ class Controller(Node):
         self.get_logger().info(
             f'layout {self.config.chain.mechanism.layout}, chain {self.chain_path}; waiting '
             'for /platform/command')
+        warn_if_not_alone(self)
 
     def _compiled(self, config: SuiteConfig) -> SuiteConfig:
         """``config`` with compiled steppers, once they are ready (compiled or loaded from
