@@ -511,3 +511,32 @@ def test_a_launch_stopped_while_its_processes_start_prints_no_traceback(
     assert proc.returncode == 0, out
     assert 'Traceback' not in out and 'KeyboardInterrupt' not in out, out
     assert 'started controller' in out
+
+
+def test_a_misspelt_top_level_parameter_is_named_before_the_launch(
+        tmp_path: pathlib.Path) -> None:
+    """Sections are checked key by key when read, but a misspelt top-level parameter (a
+    node's own) was ignored without a word: the launcher names it, with the closest one."""
+    from agvpm_bringup.config import default_params_file
+    from agvpm_bringup.tools.launch import unknown_parameters
+    assert unknown_parameters(default_params_file()) == []
+    typo = tmp_path / 'typo.yaml'
+    typo.write_text(default_params_file().read_text().replace('controller_rate_hz:',
+                                                              'controller_rate:'))
+    (warning,) = unknown_parameters(typo)
+    assert "'controller_rate' (did you mean controller_rate_hz?)" in warning, warning
+    res = subprocess.run([sys.executable, '-m', 'agvpm_bringup.tools.launch', '--params',
+                          str(typo), '--dry-run'], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0 and "warning: " in res.stdout and 'controller_rate' in res.stdout
+
+
+def test_the_list_of_node_parameters_holds_every_declared_one() -> None:
+    """NODE_PARAMETERS (the launcher's check) against the nodes' own declarations."""
+    from agvpm_bringup.tools.launch import NODE_PARAMETERS
+    pattern = re.compile(r"(?:parameter\(\s*self,|declare\(|declare_parameter\()\s*'([a-z_.]+)'")
+    found = set()
+    for path in [*(ROOT / 'src' / 'agvpm_bringup' / 'agvpm_bringup' / 'nodes').glob('*.py'),
+                 *(ROOT / 'src' / 'agvpm_agv' / 'agvpm_agv' / 'nodes').glob('*.py')]:
+        found |= {name.split('.')[0] for name in pattern.findall(path.read_text())}
+    assert len(found) > 20, found
+    assert found <= NODE_PARAMETERS, found - NODE_PARAMETERS

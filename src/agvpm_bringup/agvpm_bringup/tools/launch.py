@@ -676,6 +676,53 @@ def _use_colour(choice: str, out: IO[str]) -> bool:
     return out.isatty() and not os.environ.get('NO_COLOR') and os.environ.get('TERM') != 'dumb'
 
 
+#: The top-level parameters of the suite's nodes (their sections -- mechanism, platform,
+#: agv, agv_limits, limits, workspace, controller -- are checked key by key when the
+#: configuration is read; a misspelt top-level name would be ignored without a word).
+NODE_PARAMETERS = frozenset({
+    'mechanism', 'platform', 'agv', 'agv_limits', 'limits', 'workspace', 'controller',
+    # controller
+    'controller_rate_hz', 'markers_rate_hz', 'status_rate_hz', 'driver_timeout',
+    'initial_heading_deg', 'compiled_chain',
+    # agv_driver (``agv`` above: its index, besides the section)
+    'control_rate_hz', 'odom_rate_hz', 'setpoint_timeout', 'position_gain',
+    'cross_track_gain', 'hardware',
+    # observer
+    'observer_rate_hz', 'observer_max_odometry_spread_s',
+    # maneuver publisher
+    'maneuver', 'rate_hz', 'repeat', 'start_delay', 'wait_for_subscribers', 'duration',
+    'segment', 'frame_id', 'wait_for_nodes', 'wait_for_topics',
+    # every ROS node
+    'use_sim_time',
+})
+
+
+def unknown_parameters(path: pathlib.Path) -> list[str]:
+    """Warnings for the top-level parameters of ``path`` (a valid parameter file) that no
+    node of the suite declares, with the closest known name."""
+    import difflib
+
+    import yaml
+    with open(path, encoding='utf-8') as stream:
+        data = yaml.safe_load(stream)
+    out = []
+
+    def visit(section: dict, where: str) -> None:  # type: ignore[type-arg]
+        if 'ros__parameters' in section:
+            for key in section['ros__parameters']:
+                if str(key) not in NODE_PARAMETERS:
+                    near = difflib.get_close_matches(str(key), NODE_PARAMETERS, n=1)
+                    hint = f' (did you mean {near[0]}?)' if near else ''
+                    out.append(f'{path}: {where}: no node of the suite has a parameter '
+                               f'{key!r}{hint}; it is ignored')
+            return
+        for name, value in section.items():
+            if isinstance(value, dict):
+                visit(value, f'{where}/{name}' if where else str(name))
+    visit(data, '')
+    return out
+
+
 def params_file_problem(path: pathlib.Path) -> str | None:
     """Why ``path`` is not a ROS parameter file every node can start with (rcl would end
     each process with a traceback), or None: YAML whose top level maps node names (or
@@ -777,7 +824,7 @@ def main(argv: list[str] | None = None) -> int:
         return fail(problem)
     run_dir = utc_run_dir(args.runs_dir).resolve()
     only = _split_names(args.only)
-    warnings: list[str] = []
+    warnings: list[str] = [] if args.table else unknown_parameters(params)
     try:
         if args.table:
             table = load_table(args.table, {'python': sys.executable, 'params': str(params),
