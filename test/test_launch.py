@@ -540,3 +540,14 @@ def test_the_list_of_node_parameters_holds_every_declared_one() -> None:
         found |= {name.split('.')[0] for name in pattern.findall(path.read_text())}
     assert len(found) > 20, found
     assert found <= NODE_PARAMETERS, found - NODE_PARAMETERS
+
+
+def test_an_unknown_maneuver_is_refused_before_anything_starts() -> None:
+    """--maneuver paper3 started the whole suite, whose maneuver publisher then died."""
+    from agvpm_bringup.nodes.maneuver import MANEUVERS
+    from agvpm_bringup.tools.launch import MANEUVER_NAMES
+    assert MANEUVER_NAMES == MANEUVERS
+    res = subprocess.run([sys.executable, '-m', 'agvpm_bringup.tools.launch', '--maneuver',
+                          'paper3'], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and "invalid choice: 'paper3'" in res.stderr, res.stderr
+    assert 'started' not in res.stdout

@@ -50,6 +50,8 @@ from agvpm_msgs.msg import PlatformCommand
 
 TOPIC = '/platform/command'
 MANEUVERS = ('paper1', 'paper2', 'segment')
+#: s to wait at the end for every subscriber's acknowledgement of every command
+ACK_WAIT = 3.5
 
 
 def trajectory_to_commands(traj: Any, start_ns: int, frame_id: str = 'world'
@@ -343,8 +345,10 @@ class ManeuverPublisher(Node):
             if not rclpy.ok():
                 return 0
         span = (time.monotonic_ns() - t0_mono) * 1e-9
-        if not self.pub.wait_for_all_acked(Duration(seconds=2.0)):
-            log.info('not every subscriber acknowledged every command within 2 s '
+        # the readers acknowledge on the writer's heartbeat, every 3 s with Fast DDS's
+        # defaults: 2 s (as before) timed out in 2 of 3 demos with every command delivered
+        if not self.pub.wait_for_all_acked(Duration(seconds=ACK_WAIT)):
+            log.info(f'not every subscriber acknowledged every command within {ACK_WAIT:g} s '
                      '(one may have gone)')
         late = sorted(lateness)
         log.info(f'published {len(msgs)} commands in {span:.3f} s; lateness median '

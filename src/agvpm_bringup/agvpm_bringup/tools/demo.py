@@ -23,6 +23,8 @@ import sys
 
 import numpy as np
 
+from agvpm_bringup.tools.launch import MANEUVER_NAMES
+
 
 def _domain() -> str:
     return os.environ.get('ROS_DOMAIN_ID') or str(1 + os.getpid() % 101)
@@ -92,7 +94,7 @@ def summarise(bag_dir: pathlib.Path) -> tuple[str, bool]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='agvpm demo', description=__doc__.splitlines()[0])
-    parser.add_argument('--maneuver', default='paper1')
+    parser.add_argument('--maneuver', default='paper1', choices=MANEUVER_NAMES)
     parser.add_argument('--rate', type=float, default=100.0, help='command rate [Hz]')
     parser.add_argument('--runs-dir', default='runs')
     parser.add_argument('--params', help='parameter file (default: the installed one)')

@@ -676,6 +676,10 @@ def _use_colour(choice: str, out: IO[str]) -> bool:
     return out.isatty() and not os.environ.get('NO_COLOR') and os.environ.get('TERM') != 'dumb'
 
 
+#: the maneuver publisher's maneuvers (``agvpm_bringup.nodes.maneuver.MANEUVERS``, which
+#: imports rclpy; the launcher does not)
+MANEUVER_NAMES = ('paper1', 'paper2', 'segment')
+
 #: The top-level parameters of the suite's nodes (their sections -- mechanism, platform,
 #: agv, agv_limits, limits, workspace, controller -- are checked key by key when the
 #: configuration is read; a misspelt top-level name would be ignored without a word).
@@ -764,9 +768,9 @@ def main(argv: list[str] | None = None) -> int:
                              '(default: share/agvpm_bringup/config/agvpm.yaml)')
     parser.add_argument('--only', action='append', metavar='NAMES',
                         help='start only these processes (comma list, e.g. agv2,agv3)')
-    parser.add_argument('--maneuver', metavar='NAME',
+    parser.add_argument('--maneuver', metavar='NAME', choices=MANEUVER_NAMES,
                         help='also run the maneuver publisher with this maneuver '
-                             '(paper1, paper2, segment, ...)')
+                             f'({", ".join(MANEUVER_NAMES)})')
     parser.add_argument('--rate', type=float, metavar='HZ',
                         help='publishing rate of the maneuver publisher [Hz]')
     parser.add_argument('--no-record', action='store_true', help='do not start the recorder')
