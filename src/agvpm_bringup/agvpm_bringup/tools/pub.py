@@ -31,6 +31,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--count', type=int, default=0, help='stop after N messages (0: never)')
     add_wait_arguments(parser, 5.0, 'the first message')
     parser.add_argument('--no-stamp', action='store_true', help='do not stamp header.stamp')
+    parser.add_argument('--quiet', action='store_true',
+                        help='do not print "publishing #N" for each message')
     args = parser.parse_args(argv)
     try:
         cls = message_class(args.type)
@@ -61,6 +63,8 @@ def main(argv: list[str] | None = None) -> int:
                 template.header.stamp = node.get_clock().now().to_msg()
             pub.publish(template)
             sent += 1
+            if not args.quiet:
+                print(f'publishing #{sent}', flush=True)  # as ros2 topic pub does
             next_t += period
             while (remaining := next_t - time.monotonic()) > 0:
                 rclpy.spin_once(node, timeout_sec=min(remaining, 0.05))
