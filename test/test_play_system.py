@@ -35,6 +35,14 @@ def _pose(store: object, z: float, stamp_ns: int) -> object:
             orientation=t['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0)))
 
 
+def _command_bag(bag: pathlib.Path, store: object, n: int) -> pathlib.Path:
+    """A bag of ``n`` commands at 100 Hz from T0, x = 0, 1, ... (written by rosbags)."""
+    write_rosbags_bag(bag, [('/platform/command', 'agvpm_msgs/msg/PlatformCommand',
+                             T0 + i * 10_000_000, platform_command(store, float(i)))
+                            for i in range(n)], store)
+    return bag
+
+
 def _play(procs: Procs, *args: str, controller: bool = False) -> subprocess.Popen[str]:
     """The player, waiting for the test's subscribers (and the controller if there is one:
     by default it waits for it whenever it replays /platform/command)."""
@@ -117,10 +125,7 @@ def test_topics_remap_restamp_and_clock(procs: Procs, tmp_path: pathlib.Path) ->
 def test_bare_mcap_start_offset_and_loop(procs: Procs, tmp_path: pathlib.Path) -> None:
     store = typestore()
     n = 30
-    bag = tmp_path / 'loop'
-    write_rosbags_bag(bag, [('/platform/command', 'agvpm_msgs/msg/PlatformCommand',
-                             T0 + i * 10_000_000, platform_command(store, float(i)))
-                            for i in range(n)], store)
+    bag = _command_bag(tmp_path / 'loop', store, n)
     (mcap_file,) = bag.glob('*.mcap')
     want = 45
     got = start_receiver(procs, '/platform/command', 'agvpm_msgs/msg/PlatformCommand', want)
@@ -351,10 +356,7 @@ def test_the_player_waits_for_the_controller_by_default(procs: Procs,
     --wait-subscribers, says it did not come, and plays to the subscribers there are."""
     store = typestore()
     n = 20
-    bag = tmp_path / 'commands'
-    write_rosbags_bag(bag, [('/platform/command', 'agvpm_msgs/msg/PlatformCommand',
-                             T0 + i * 10_000_000, platform_command(store, float(i)))
-                            for i in range(n)], store)
+    bag = _command_bag(tmp_path / 'commands', store, n)
     got = start_receiver(procs, '/platform/command', 'agvpm_msgs/msg/PlatformCommand', n)
     t0 = time.monotonic()
     player = procs.python('agvpm_bringup.tools.play', str(bag), '--wait-subscribers', '3',
