@@ -140,14 +140,19 @@ def test_fuzz_controller(tmp_path) -> None:  # type: ignore[no-untyped-def]
         stream = Stream(rng, *start_pose(cfg))
         t0_ns = bench.now_ns()
         last_ns = t0_ns
-        # handshake: commands at rest until the controller answers (those published before
-        # the DDS match are lost: the first ``lost`` of them)
-        while bench.last('/platform/status') is None:
+        # handshake: commands at rest until the controller answers one (those published
+        # before the DDS match are lost: the first ``lost`` of them; its status comes once a
+        # second before the first command too)
+        def answered_one() -> bool:
+            st = bench.last('/platform/status')
+            return st is not None and st.commands_received > 0  # type: ignore[attr-defined]
+
+        while not answered_one():
             last_ns = bench.now_ns()
             bench.pub.publish(motion_command(stream.sample(0.0), last_ns))
             sent.append(('valid', last_ns))
             assert len(sent) < 200, 'the controller does not answer:\n' + suite.log()[-3000:]
-            bench.wait_for(lambda: bench.last('/platform/status') is not None, 0.2)
+            bench.wait_for(answered_one, 0.2)
         time.sleep(0.3)
         lost = len(sent) - bench.last('/platform/status').commands_received  # type: ignore[union-attr]
         assert 0 <= lost < len(sent)
