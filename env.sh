@@ -15,20 +15,10 @@ export RMW_IMPLEMENTATION=${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}
 # Only hear nodes on this machine unless the user says otherwise (see README, Security).
 export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
 # Every agvpm process of this machine (the launcher's and the tools you start yourself:
-# play, record, pub, monitor, ...) on the suite's Fast DDS profile: UDP on 127.0.0.1 only,
-# announcements every 1 s (see README, DDS transport). rmw_fastrtps_cpp replaces a profile's
-# transports for the LOCALHOST range, so the range becomes SUBNET with this machine as the
-# only static peer (the launcher's dds_environment recognises the result and keeps it).
-# Left alone: AGVPM_DDS_TRANSPORT=shm, another range, other static peers, a profile or
-# transport of your own, another RMW.
-_agvpm_profile="$_agvpm_root/install/agvpm_bringup/share/agvpm_bringup/config/fastdds_udp_loopback.xml"
-if [ "${AGVPM_DDS_TRANSPORT:-udp}" = udp ] && [ "$ROS_AUTOMATIC_DISCOVERY_RANGE" = LOCALHOST ] \
-    && [ "$RMW_IMPLEMENTATION" = rmw_fastrtps_cpp ] && [ -f "$_agvpm_profile" ] \
-    && [ -z "${FASTRTPS_DEFAULT_PROFILES_FILE:-}${FASTDDS_DEFAULT_PROFILES_FILE:-}" ] \
-    && [ -z "${FASTDDS_BUILTIN_TRANSPORTS:-}" ] \
-    && case "${ROS_STATIC_PEERS:-}" in ""|127.0.0.1|localhost) true ;; *) false ;; esac; then
-  export FASTRTPS_DEFAULT_PROFILES_FILE="$_agvpm_profile" AGVPM_DDS_PROFILE="$_agvpm_profile"
-  export ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET ROS_STATIC_PEERS=127.0.0.1
-fi
+# play, record, pub, monitor, ...) gets the launcher's DDS setting, by the launcher's own
+# rule (agvpm_bringup.tools.launch.dds_environment): on LOCALHOST, the suite's Fast DDS
+# profile (UDP on 127.0.0.1 only, announcements every 1 s; see README, DDS transport).
+eval "$(python -c 'from agvpm_bringup.tools.launch import dds_shell_exports as f; print(f())' \
+  2>/dev/null)" || true
 export AGVPM_ROOT="$_agvpm_root"
-unset _agvpm_root _agvpm_profile
+unset _agvpm_root

@@ -11,6 +11,7 @@ import pathlib
 import pty
 import re
 import select
+import shlex
 import signal
 import subprocess
 import sys
@@ -551,3 +552,26 @@ def test_an_unknown_maneuver_is_refused_before_anything_starts() -> None:
                           'paper3'], capture_output=True, text=True, timeout=60)
     assert res.returncode == 2 and "invalid choice: 'paper3'" in res.stderr, res.stderr
     assert 'started' not in res.stdout
+
+
+def test_env_sh_gets_the_launchers_dds_setting_by_the_same_rule() -> None:
+    """``env.sh`` evaluates dds_shell_exports: the tools a user starts get what the
+    launcher's processes get; once applied there is nothing more to change, and shm or an
+    environment of the user's is left alone."""
+    from agvpm_bringup.tools.launch import dds_environment, dds_shell_exports
+    base = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'PATH': '/bin'}
+    want, _ = dds_environment(base)
+    lines = dds_shell_exports(base).splitlines()
+    got = dict(base)
+    for line in lines:
+        key, _, value = line.removeprefix('export ').partition('=')
+        got[key] = shlex.split(value)[0]
+    assert got == want and 'ROS_STATIC_PEERS' in got, lines
+    assert dds_shell_exports(got) == ''
+    assert dds_shell_exports({**base, 'AGVPM_DDS_TRANSPORT': 'shm'}) == ''
+    assert dds_shell_exports({**base, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}) == ''
+    res = subprocess.run(['bash', '-c', f'source {ROOT}/env.sh && echo $FASTRTPS_DEFAULT_'
+                          'PROFILES_FILE'], capture_output=True, text=True, timeout=60,
+                         env={k: v for k, v in os.environ.items() if not k.startswith(
+                             ('FASTRTPS', 'AGVPM_DDS', 'ROS_STATIC', 'ROS_AUTOMATIC'))})
+    assert res.stdout.strip().endswith('fastdds_udp_loopback.xml'), res

@@ -234,6 +234,21 @@ def dds_environment(env: Mapping[str, str], transport: str | None = None,
     return out, f'UDP on the loopback interface only (Fast DDS profile {path})'
 
 
+def dds_shell_exports(env: Mapping[str, str] | None = None) -> str:
+    """The shell lines (``export``/``unset``) that turn ``env`` (default: this process's
+    environment) into :func:`dds_environment`'s: what ``env.sh`` evaluates, so that the
+    tools a user starts (play, record, pub, monitor, ...) get the same DDS setting as the
+    launcher's processes, by the same rule."""
+    env = os.environ if env is None else env
+    try:
+        out, _ = dds_environment(env)
+    except (OSError, ValueError, LookupError):
+        return ''  # (the launcher reports a bad AGVPM_DDS_TRANSPORT itself)
+    lines = [f'unset {k}' for k in env if k not in out]
+    lines += [f'export {k}={shlex.quote(v)}' for k, v in out.items() if env.get(k) != v]
+    return '\n'.join(lines)
+
+
 def utc_run_dir(runs_dir: str | os.PathLike[str], now: datetime.datetime | None = None
                 ) -> pathlib.Path:
     """``<runs_dir>/<UTC timestamp>`` (ISO 8601 basic, e.g. ``20250101T120000Z``), with a
