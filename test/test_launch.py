@@ -545,9 +545,6 @@ def test_the_list_of_node_parameters_holds_every_declared_one() -> None:
 
 def test_an_unknown_maneuver_is_refused_before_anything_starts() -> None:
     """--maneuver paper3 started the whole suite, whose maneuver publisher then died."""
-    from agvpm_bringup.nodes.maneuver import MANEUVERS
-    from agvpm_bringup.tools.launch import MANEUVER_NAMES
-    assert MANEUVER_NAMES == MANEUVERS
     res = subprocess.run([sys.executable, '-m', 'agvpm_bringup.tools.launch', '--maneuver',
                           'paper3'], capture_output=True, text=True, timeout=60)
     assert res.returncode == 2 and "invalid choice: 'paper3'" in res.stderr, res.stderr

@@ -46,10 +46,10 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from agvpm_agv.nodes.common import help_requested
+from agvpm_bringup.tools.cli import MANEUVERS
 from agvpm_msgs.msg import PlatformCommand
 
 TOPIC = '/platform/command'
-MANEUVERS = ('paper1', 'paper2', 'segment')
 #: s to wait at the end for every subscriber's acknowledgement of every command
 ACK_WAIT = 3.5
 

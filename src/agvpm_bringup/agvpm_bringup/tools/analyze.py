@@ -43,7 +43,6 @@ from typing import Any
 
 import numpy as np
 
-from agvpm_bringup.tools.cli import closed_stdout_is_fine
 from agvpm_bringup.config import SuiteConfig, default_params_file
 from agvpm_bringup.offline import analysis as an
 from agvpm_bringup.offline.bagfast import read_topic
@@ -51,6 +50,7 @@ from agvpm_bringup.offline.outputs import (COMMAND_TYPE, POSE_TYPE, ControllerBa
                                            layout)
 from agvpm_bringup.tools.bagio import BagError, msgdef
 from agvpm_bringup.tools.bagio.reader import Bag
+from agvpm_bringup.tools.cli import closed_stdout_is_fine
 from agvpm_dynamics.paramfile import load_yaml, parameters
 from agvpm_kinematics import keep_freed_memory
 

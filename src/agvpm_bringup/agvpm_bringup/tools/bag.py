@@ -13,10 +13,10 @@ import argparse
 import datetime
 import sys
 
-from agvpm_bringup.tools.cli import closed_stdout_is_fine
 from agvpm_bringup.tools.bagio import BagError
 from agvpm_bringup.tools.bagio.reader import Bag
 from agvpm_bringup.tools.bagio.recover import recover
+from agvpm_bringup.tools.cli import closed_stdout_is_fine
 
 
 def _size(n: float) -> str:

@@ -10,6 +10,10 @@ from typing import TypeVar
 
 F = TypeVar('F', bound=Callable[..., int])
 
+#: the maneuver publisher's maneuvers (here, not in its rclpy module: the launcher and the
+#: demo check a name before anything starts, without importing rclpy)
+MANEUVERS = ('paper1', 'paper2', 'segment')
+
 
 def closed_stdout_is_fine(main: F) -> F:
     """``main`` ends with status 0 when its reader goes away (``agvpm bag info B | head``)

@@ -23,7 +23,7 @@ import sys
 
 import numpy as np
 
-from agvpm_bringup.tools.launch import MANEUVER_NAMES
+from agvpm_bringup.tools.cli import MANEUVERS
 
 
 def _domain() -> str:
@@ -94,7 +94,7 @@ def summarise(bag_dir: pathlib.Path) -> tuple[str, bool]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='agvpm demo', description=__doc__.splitlines()[0])
-    parser.add_argument('--maneuver', default='paper1', choices=MANEUVER_NAMES)
+    parser.add_argument('--maneuver', default='paper1', choices=MANEUVERS)
     parser.add_argument('--rate', type=float, default=100.0, help='command rate [Hz]')
     parser.add_argument('--runs-dir', default='runs')
     parser.add_argument('--params', help='parameter file (default: the installed one)')

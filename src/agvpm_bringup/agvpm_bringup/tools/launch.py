@@ -61,12 +61,14 @@ import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import IO, Any
 
+from agvpm_bringup.tools.cli import MANEUVERS
+from agvpm_bringup.tools.rosutil import CONTROLLER_NODE, RECORDER_NAME
+
 PACKAGE = 'agvpm_bringup'
 RECORDER_MODULE = 'agvpm_bringup.tools.record'
 MANEUVER = 'maneuver'
 RECORDER = 'recorder'
-CONTROLLER_NODE = '/motion_base_controller'
-RECORDER_NODE = '/agvpm_recorder'
+RECORDER_NODE = '/' + RECORDER_NAME
 RECORDER_WAIT_TOPICS = (*(f'/agv{i}/setpoint' for i in (1, 2, 3)),
                         *(f'/agv{i}/torque' for i in (1, 2, 3)))
 # Back-off of --respawn: first delay, growth factor, cap [s]; a process that ran at least
@@ -691,10 +693,6 @@ def _use_colour(choice: str, out: IO[str]) -> bool:
     return out.isatty() and not os.environ.get('NO_COLOR') and os.environ.get('TERM') != 'dumb'
 
 
-#: the maneuver publisher's maneuvers (``agvpm_bringup.nodes.maneuver.MANEUVERS``, which
-#: imports rclpy; the launcher does not)
-MANEUVER_NAMES = ('paper1', 'paper2', 'segment')
-
 #: The top-level parameters of the suite's nodes (their sections -- mechanism, platform,
 #: agv, agv_limits, limits, workspace, controller -- are checked key by key when the
 #: configuration is read; a misspelt top-level name would be ignored without a word).
@@ -783,9 +781,9 @@ def main(argv: list[str] | None = None) -> int:
                              '(default: share/agvpm_bringup/config/agvpm.yaml)')
     parser.add_argument('--only', action='append', metavar='NAMES',
                         help='start only these processes (comma list, e.g. agv2,agv3)')
-    parser.add_argument('--maneuver', metavar='NAME', choices=MANEUVER_NAMES,
+    parser.add_argument('--maneuver', metavar='NAME', choices=MANEUVERS,
                         help='also run the maneuver publisher with this maneuver '
-                             f'({", ".join(MANEUVER_NAMES)})')
+                             f'({", ".join(MANEUVERS)})')
     parser.add_argument('--rate', type=float, metavar='HZ',
                         help='publishing rate of the maneuver publisher [Hz]')
     parser.add_argument('--no-record', action='store_true', help='do not start the recorder')

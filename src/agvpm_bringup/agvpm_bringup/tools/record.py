@@ -54,7 +54,7 @@ from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 from agvpm_bringup.tools.bagio import BagError, msgdef, qos as bagqos
 from agvpm_bringup.tools.bagio.metadata import TopicMeta
 from agvpm_bringup.tools.bagio.writer import BagWriter
-from agvpm_bringup.tools.rosutil import RECORDER_NODE, message_class
+from agvpm_bringup.tools.rosutil import RECORDER_NAME, message_class
 
 # Every topic of the suite contract (suite.md), recorded by default when it appears.
 SUITE_TOPICS = (
@@ -394,7 +394,7 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    node = Node(RECORDER_NODE)
+    node = Node(RECORDER_NAME)
     recorder = Recorder(node, writer, topics, args.queue_depth)
     recorder.stall_watch = StallWatch()
     print(f'agvpm record: writing {output}', file=sys.stderr, flush=True)

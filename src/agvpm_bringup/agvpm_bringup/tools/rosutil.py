@@ -18,8 +18,9 @@ SETTLE = 1.5
 CONTROLLER_NODE = '/motion_base_controller'
 #: the controller's input topics
 CONTROLLER_INPUTS = ('/platform/command', '/platform/pose')
-#: the node name of ``agvpm record``, waited for by tools that publish into the graph
-RECORDER_NODE = 'agvpm_recorder'
+#: the node name of ``agvpm record`` (in any namespace), waited for by tools that publish
+#: into the graph
+RECORDER_NAME = 'agvpm_recorder'
 
 
 def add_wait_arguments(parser: Any, wait: float, before: str) -> None:
@@ -38,7 +39,7 @@ def add_wait_arguments(parser: Any, wait: float, before: str) -> None:
     parser.add_argument('--wait-nodes', nargs='*', metavar='NODE',
                         help=f'nodes that must subscribe one of the topics before {before} '
                         f'(default: {CONTROLLER_NODE} for {" and ".join(CONTROLLER_INPUTS)}, '
-                        f'and every {RECORDER_NODE} on the graph; no names: none)')
+                        f'and every {RECORDER_NAME} on the graph; no names: none)')
 
 
 def wait_before_publishing(node: Any, pubs: Sequence[tuple[Any, str]], args: Any,
@@ -109,7 +110,7 @@ def wait_for_subscriptions(node: Any, pubs: Sequence[tuple[Any, str]], timeout: 
         if recorders:
             wanted += [f'{ns.rstrip("/")}/{name}'
                        for name, ns in node.get_node_names_and_namespaces()
-                       if name == RECORDER_NODE]
+                       if name == RECORDER_NAME]
         if wanted:
             subscribed = {f'{i.node_namespace.rstrip("/")}/{i.node_name}'
                           for topic in topics
