@@ -63,14 +63,19 @@ def _publisher_stall(sent: list[float], pause_at: int) -> float:
     return float(gaps.max(initial=0.0))
 
 
-def _after_gap(statuses: list, good_stamp: int) -> list[str]:  # type: ignore[type-arg]
-    """The status codes from the command timeout of the silence after the command stamped
-    ``good_stamp`` [ns] on, without the stale commands (the stream comes back on its own
-    clock, 1.5 s late: its samples stamped before the end of the brake, the base's clock,
-    are skipped as stale, then it is blended into). A status of the hold before the stream,
+def _gap_timeout(statuses: list, good_stamp: int) -> int | None:  # type: ignore[type-arg]
+    """Index of the command timeout of the silence after the command stamped ``good_stamp``
+    [ns] (its last command stamp is that one). A status of the hold before the stream,
     still ``command_timeout`` from the episode before, is not that timeout."""
-    at = next((j for j, (_, c, _, _, s) in enumerate(statuses)
-               if c == 'command_timeout' and s >= good_stamp * 1e-9 - 1e-6), None)
+    return next((j for j, (_, c, _, _, s) in enumerate(statuses)
+                 if c == 'command_timeout' and s >= good_stamp * 1e-9 - 1e-6), None)
+
+
+def _after_gap(statuses: list, good_stamp: int) -> list[str]:  # type: ignore[type-arg]
+    """The status codes from :func:`_gap_timeout` on, without the stale commands (the
+    stream comes back on its own clock, 1.5 s late: its samples stamped before the end of
+    the brake, the base's clock, are skipped as stale, then it is blended into)."""
+    at = _gap_timeout(statuses, good_stamp)
     if at is None:
         return []
     return [c for _, c, _, _, _ in statuses[at:] if c != 'stale_command']
@@ -356,9 +361,9 @@ def test_timeout_stops_and_the_stream_blends_back(runs) -> None:  # type: ignore
                       f'{max(v for k, v in worst.items() if k != "presteer"):.3f}')
     acc, acc_max, q_end = _realized(rec, ep['start_ns'])
     err = float(np.linalg.norm(q_end - ep['traj'].q[-1]))
-    timeout = next((t, s) for t, c, _, _, s in ep['statuses']
-                   if c == 'command_timeout' and s >= ep['good_stamp'] * 1e-9 - 1e-6)
-    blending = _after(ep['statuses'], timeout[0], 'blending')
+    at = _gap_timeout(ep['statuses'], ep['good_stamp'])
+    assert at is not None
+    blending = _after(ep['statuses'], ep['statuses'][at][0], 'blending')
     blend_time = _after(ep['statuses'], blending[0], '')[1] - blending[1]
     print(f'\ntimeout: blend to TRACK in {blend_time:.2f} s; realised acceleration '
           f'{acc:.2f} (90 %) / {acc_max:.2f} m/s^2 (max, 0.1 s bins); final realised pose '
