@@ -42,6 +42,9 @@ def test_a_hanging_destruction_ends_the_process_after_the_cleanup_timeout() -> N
                             stderr=subprocess.PIPE, text=True, env=env)
     try:
         assert proc.stdout is not None and proc.stdout.readline().strip() == 'ready'
+        # 'ready' is printed while the node is built: a signal then ends it before it has a
+        # node to destroy (status 0, seen once on a loaded machine); let it reach its spin
+        time.sleep(1.0)
         start = time.monotonic()
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=CLEANUP_TIMEOUT + 20.0)
